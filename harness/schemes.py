@@ -16,7 +16,7 @@ motivated defaults (for example laminar viscosity for Taylor-Green).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from .params import Param, table
 
@@ -84,6 +84,10 @@ SCHEMES: dict[str, SchemeDef] = {
     "corrected": SchemeDef(
         "corrected",
         "improved solver with the renormalised first derivative: eqs. (4), (16)-(19)",
-        table(_COMMON + _CORRECTED),
+        # the paper's neighbourhood coefficient 0.85 and shifting coefficient -20
+        # (section 3); without shifting the non-conservative corrected operator lets
+        # the particles cluster within a few tenths of a second (det B^-1 -> 0)
+        table(tuple(replace(p, default={"coefh": 0.85, "shifting": -20.0}.get(p.name, p.default))
+                    for p in _COMMON) + _CORRECTED),
     ),
 }

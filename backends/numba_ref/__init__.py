@@ -1,0 +1,37 @@
+"""``numba``: the reference WCSPH backend (2-D, float64, cell-linked lists).
+
+Readable first: every function is one equation of the paper or one step of its
+Table 2; hot loops are compiled with numba (``cache=True``). It registers itself
+through the ``sph_harness.backends`` entry point like any third-party backend.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import PackageNotFoundError, version
+
+import xarray as xr
+
+from harness.registry import Backend, Capabilities
+
+try:
+    _VERSION = version("sph-harness")
+except PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+    _VERSION = "0+unknown"
+
+
+class NumbaBackend(Backend):
+    name = "numba"
+    version = _VERSION
+    description = "reference: numba-compiled, float64, single thread, cell-linked lists"
+    capabilities = Capabilities(
+        cases=frozenset({"taylor_green"}),
+        schemes=frozenset({"standard", "corrected"}),
+        boundaries=frozenset({"periodic"}),
+        precisions=frozenset({"float64"}),
+        devices=frozenset({"cpu"}),
+    )
+
+    def run(self, problem, progress=None) -> xr.Dataset:
+        from .solver import simulate
+
+        return simulate(problem, progress=progress)

@@ -1,0 +1,176 @@
+"""O(N) neighbour search with cell-linked lists (Hockney and Eastwood; Monaghan and
+Lattanzio 1985), with optional periodic wrap in x and z.
+
+Particles are binned into square cells no smaller than the kernel support radius,
+by a counting sort (``cell_start`` / ``cell_order``); each particle then scans its
+3 x 3 block of cells. The result is a fixed-stride neighbour table: for particle i,
+``nbr[i, :count[i]]`` are its neighbours j != i with r_ij < radius, and beside them
+dx = x_i - x_j and dz = z_i - z_j (minimum image on periodic axes). A table that
+would overflow its stride reports the count needed so the caller can grow it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Cell grid: origin, cell sizes (>= the search radius), cell counts, periodic flags."""
+
+    x0: float
+    z0: float
+    cx: float
+    cz: float
+    ncx: int
+    ncz: int
+    lx: float
+    lz: float
+    periodic_x: bool
+    periodic_z: bool
+
+
+def _axis(lo: float, hi: float, periodic: bool, coords: np.ndarray, radius: float):
+    if periodic:
+        length = hi - lo
+        n = int(math.floor(length / radius))
+        if n < 3:
+            raise ValueError(
+                f"periodic length {length:g} must hold at least 3 cells of the "
+                f"kernel support {radius:g}"
+            )
+        return lo, length / n, n, length
+    lo_p = min(lo, float(coords.min())) - radius
+    hi_p = max(hi, float(coords.max())) + radius
+    n = max(1, int(math.ceil((hi_p - lo_p) / radius)))
+    return lo_p, radius, n, n * radius
+
+
+def make_grid(domain, radius: float, x: np.ndarray, z: np.ndarray) -> Grid:
+    """Cells over the domain on periodic axes, over the particles' box otherwise."""
+    x0, cx, ncx, lx = _axis(domain.xmin, domain.xmax, domain.periodic_x, x, radius)
+    z0, cz, ncz, lz = _axis(domain.zmin, domain.zmax, domain.periodic_z, z, radius)
+    return Grid(x0, z0, cx, cz, ncx, ncz, lx, lz, domain.periodic_x, domain.periodic_z)
+
+
+@njit(cache=True)
+def bin_particles(x, z, x0, z0, cx, cz, ncx, ncz):
+    """Counting sort of particles into cells. Returns (cell_of, cell_start, order).
+
+    Particles outside the grid are clamped into the edge cells (they are found,
+    only less efficiently); the caller checks the domain separately.
+    """
+    n = x.size
+    ncell = ncx * ncz
+    cell_of = np.empty(n, np.int64)
+    counts = np.zeros(ncell + 1, np.int64)
+    for i in range(n):
+        ix = int(math.floor((x[i] - x0) / cx))
+        iz = int(math.floor((z[i] - z0) / cz))
+        ix = min(max(ix, 0), ncx - 1)
+        iz = min(max(iz, 0), ncz - 1)
+        c = ix * ncz + iz
+        cell_of[i] = c
+        counts[c + 1] += 1
+    for c in range(ncell):
+        counts[c + 1] += counts[c]
+    start = counts.copy()
+    order = np.empty(n, np.int64)
+    fill = counts[:-1].copy()
+    for i in range(n):
+        c = cell_of[i]
+        order[fill[c]] = i
+        fill[c] += 1
+    return cell_of, start, order
+
+
+@njit(cache=True)
+def build_table(x, z, radius, x0, z0, cx, cz, ncx, ncz, lx, lz, px, pz,
+                nbr, dxs, dzs, counts):
+    """Fill the neighbour table; returns the largest count found (> stride: overflow)."""
+    n = x.size
+    stride = nbr.shape[1]
+    cell_of, start, order = bin_particles(x, z, x0, z0, cx, cz, ncx, ncz)
+    r2max = radius * radius
+    worst = 0
+    for i in range(n):
+        ci = cell_of[i]
+        ix = ci // ncz
+        iz = ci - ix * ncz
+        k = 0
+        for ddx in range(-1, 2):
+            jx = ix + ddx
+            if px:
+                jx = (jx + ncx) % ncx
+            elif jx < 0 or jx >= ncx:
+                continue
+            for ddz in range(-1, 2):
+                jz = iz + ddz
+                if pz:
+                    jz = (jz + ncz) % ncz
+                elif jz < 0 or jz >= ncz:
+                    continue
+                c = jx * ncz + jz
+                for s in range(start[c], start[c + 1]):
+                    j = order[s]
+                    if j == i:
+                        continue
+                    dx = x[i] - x[j]
+                    dz = z[i] - z[j]
+                    if px:
+                        dx -= lx * round(dx / lx)
+                    if pz:
+                        dz -= lz * round(dz / lz)
+                    if dx * dx + dz * dz < r2max:
+                        if k < stride:
+                            nbr[i, k] = j
+                            dxs[i, k] = dx
+                            dzs[i, k] = dz
+                        k += 1
+        counts[i] = min(k, stride)
+        if k > worst:
+            worst = k
+    return worst
+
+
+class NeighbourTable:
+    """Reusable neighbour table that grows its stride when a particle overflows it."""
+
+    def __init__(self, n: int, stride: int = 32):
+        self.n = n
+        self._alloc(stride)
+
+    def _alloc(self, stride: int) -> None:
+        self.stride = stride
+        self.nbr = np.zeros((self.n, stride), np.int64)
+        self.dx = np.zeros((self.n, stride))
+        self.dz = np.zeros((self.n, stride))
+        self.count = np.zeros(self.n, np.int64)
+
+    def update(self, x, z, radius: float, grid: Grid) -> None:
+        while True:
+            worst = build_table(
+                x, z, radius, grid.x0, grid.z0, grid.cx, grid.cz, grid.ncx, grid.ncz,
+                grid.lx, grid.lz, grid.periodic_x, grid.periodic_z,
+                self.nbr, self.dx, self.dz, self.count,
+            )
+            if worst <= self.stride:
+                return
+            self._alloc(int(worst * 1.25) + 4)
+
+
+def brute_force_pairs(x, z, radius, lx=None, lz=None):
+    """Reference O(N^2) neighbour sets (for tests): list of sets of j for each i."""
+    dx = x[:, None] - x[None, :]
+    dz = z[:, None] - z[None, :]
+    if lx:
+        dx -= lx * np.round(dx / lx)
+    if lz:
+        dz -= lz * np.round(dz / lz)
+    close = dx * dx + dz * dz < radius * radius
+    np.fill_diagonal(close, False)
+    return [set(np.nonzero(row)[0].tolist()) for row in close]

@@ -1,0 +1,122 @@
+"""Per-pair kernel values and the renormalised (kernel-gradient-corrected) gradient.
+
+* :func:`kernel_table` evaluates W_ij and F_ij = (1/r) dW/dr once per force
+  evaluation, so every later pass reuses them.
+* :func:`renormalisation` builds the paper's eq. (4):
+  B_i = [ sum_j V_j grad_i W_ij (x) (r_j - r_i) ]^-1,  V_j = m_j / rho_j
+  (Randles and Libersky 1996; Bonet and Lok 1999). With grad_i W_ij = F (r_i - r_j)
+  the moment matrix A_i = B_i^-1 is symmetric: A = -sum_j V_j F_ij dr dr^T.
+  Where det(A_i) is below ``min_det`` (truncated support: free surface, isolated
+  particles) B_i is set to the identity and the particle is flagged, so it falls
+  back to the standard operator rather than amplifying noise.
+* :func:`corrected_gradient` is sum_j V_j (f_j - f_i) B_i grad_i W_ij, exact for a
+  linear f wherever B_i is used (the property the tests check).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .kernels import kernel_f, kernel_w
+
+
+@njit(cache=True)
+def kernel_table(kernel, h, nbr, dxs, dzs, count, wk, fk):
+    n = count.size
+    for i in range(n):
+        for k in range(count[i]):
+            r = np.sqrt(dxs[i, k] ** 2 + dzs[i, k] ** 2)
+            wk[i, k] = kernel_w(kernel, r, h)
+            fk[i, k] = kernel_f(kernel, r, h)
+
+
+@njit(cache=True)
+def renormalisation(nbr, dxs, dzs, count, fk, volume, include, min_det, bmat, det_a, ok):
+    """Fill bmat[i] (2 x 2) = B_i for every particle i; det_a[i] = det(A_i).
+
+    Only neighbours j with ``include[j]`` true contribute (the paper's Table 2,
+    steps 5-6, removes some boundary particles from the neighbourhood).
+    ok[i] = 1 where B_i was used, 0 where the identity was substituted.
+    """
+    n = count.size
+    for i in range(n):
+        a00 = 0.0
+        a01 = 0.0
+        a11 = 0.0
+        for k in range(count[i]):
+            j = nbr[i, k]
+            if not include[j]:
+                continue
+            f = fk[i, k] * volume[j]
+            dx = dxs[i, k]
+            dz = dzs[i, k]
+            a00 -= f * dx * dx
+            a01 -= f * dx * dz
+            a11 -= f * dz * dz
+        det = a00 * a11 - a01 * a01
+        det_a[i] = det
+        if det > min_det:
+            inv = 1.0 / det
+            bmat[i, 0, 0] = a11 * inv
+            bmat[i, 0, 1] = -a01 * inv
+            bmat[i, 1, 0] = -a01 * inv
+            bmat[i, 1, 1] = a00 * inv
+            ok[i] = 1
+        else:
+            bmat[i, 0, 0] = 1.0
+            bmat[i, 0, 1] = 0.0
+            bmat[i, 1, 0] = 0.0
+            bmat[i, 1, 1] = 1.0
+            ok[i] = 0
+
+
+@njit(cache=True)
+def corrected_gradient(f, nbr, dxs, dzs, count, fk, volume, bmat, gx_out, gz_out):
+    """sum_j V_j (f_j - f_i) B_i grad_i W_ij for every particle."""
+    n = count.size
+    for i in range(n):
+        sx = 0.0
+        sz = 0.0
+        for k in range(count[i]):
+            j = nbr[i, k]
+            c = volume[j] * (f[j] - f[i]) * fk[i, k]
+            sx += c * dxs[i, k]
+            sz += c * dzs[i, k]
+        gx_out[i] = bmat[i, 0, 0] * sx + bmat[i, 0, 1] * sz
+        gz_out[i] = bmat[i, 1, 0] * sx + bmat[i, 1, 1] * sz
+
+
+@njit(cache=True)
+def standard_gradient(f, nbr, dxs, dzs, count, fk, volume, gx_out, gz_out):
+    """sum_j V_j (f_j - f_i) grad_i W_ij (the uncorrected difference gradient)."""
+    n = count.size
+    for i in range(n):
+        sx = 0.0
+        sz = 0.0
+        for k in range(count[i]):
+            j = nbr[i, k]
+            c = volume[j] * (f[j] - f[i]) * fk[i, k]
+            sx += c * dxs[i, k]
+            sz += c * dzs[i, k]
+        gx_out[i] = sx
+        gz_out[i] = sz
+
+
+@njit(cache=True)
+def kernel_sums(nbr, count, wk, fk, dxs, dzs, volume, self_w, wsum, cgx, cgz):
+    """Shepard sum sum_j V_j W_ij (self term included) and the concentration gradient
+    grad C_i = sum_j V_j grad_i W_ij used by shifting and free-surface detection."""
+    n = count.size
+    for i in range(n):
+        s = self_w * volume[i]
+        gx = 0.0
+        gz = 0.0
+        for k in range(count[i]):
+            j = nbr[i, k]
+            s += volume[j] * wk[i, k]
+            gx += volume[j] * fk[i, k] * dxs[i, k]
+            gz += volume[j] * fk[i, k] * dzs[i, k]
+        wsum[i] = s
+        cgx[i] = gx
+        cgz[i] = gz

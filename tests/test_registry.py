@@ -1,0 +1,329 @@
+"""Tests of the backend plugin registry with hand-made entry points.
+
+The entry points point at small Backend subclasses defined here; the real
+numba backend is never imported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from importlib.metadata import EntryPoint
+from types import SimpleNamespace
+
+import pytest
+
+from harness import registry
+from harness.errors import CapabilityError, HarnessError, UnknownBackendError
+from harness.registry import (
+    ENTRY_POINT_GROUP,
+    Backend,
+    BackendInfo,
+    Capabilities,
+)
+
+G = ENTRY_POINT_GROUP
+MOD = __name__  # "tests.test_registry"
+
+
+class GoodBackend(Backend):
+    name = "good"
+    version = "1.2.3"
+    description = "a test backend"
+    capabilities = Capabilities(
+        cases={"taylor_green", "wavemaker"},
+        schemes={"standard"},
+        boundaries={"periodic", "dynamic"},
+        precisions={"float64", "float32"},
+        devices={"cpu"},
+    )
+
+    def run(self, problem):
+        return problem
+
+
+class OtherBackend(Backend):
+    name = "other"
+    version = "0.1"
+    capabilities = Capabilities(cases={"taylor_green"}, schemes={"corrected"})
+
+    def available(self):
+        return False, "no GPU found"
+
+
+class BrokenAvailability(Backend):
+    name = "flaky"
+
+    def available(self):
+        raise OSError("driver crashed")
+
+
+class UnnamedBackend(Backend):
+    capabilities = Capabilities(cases={"taylor_green"}, schemes={"standard"})
+
+
+class FailsToConstruct(Backend):
+    name = "noinit"
+
+    def __init__(self):
+        raise RuntimeError("cannot start")
+
+
+class InstanceBackend(GoodBackend):
+    name = "inst"
+
+
+INSTANCE = InstanceBackend()
+NOT_A_BACKEND = object()
+
+
+def not_a_backend_function():
+    return None
+
+
+def ep(name: str, attr: str, module: str = MOD) -> EntryPoint:
+    return EntryPoint(name=name, value=f"{module}:{attr}", group=G)
+
+
+def build(*eps, builtins=None):
+    return registry._build(list(eps), builtins if builtins is not None else {})
+
+
+@pytest.fixture
+def installed(monkeypatch):
+    """Make list_backends() see only the given entry points (and no built-ins)."""
+    calls = []
+
+    def install(*eps, builtins=None):
+        def fake():
+            calls.append(1)
+            return tuple(eps)
+
+        monkeypatch.setattr(registry, "_entry_points", fake)
+        monkeypatch.setattr(registry, "BUILTIN_BACKENDS", builtins or {})
+        registry.refresh()
+        return calls
+
+    yield install
+    registry.refresh()
+
+
+@dataclasses.dataclass
+class Spec:
+    case: str = "taylor_green"
+    scheme: str = "standard"
+    scheme_params: dict = dataclasses.field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------
+# discovery
+# --------------------------------------------------------------------------
+
+def test_build_loads_classes_and_instances():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        backends = build(ep("good", "GoodBackend"), ep("other", "OtherBackend"),
+                         ep("inst", "INSTANCE"))
+    assert list(backends) == ["good", "inst", "other"]
+    assert isinstance(backends["good"], GoodBackend)
+    assert isinstance(backends["other"], OtherBackend)
+    assert backends["inst"] is INSTANCE
+    assert backends["good"].version == "1.2.3"
+
+
+def test_missing_module_warns_and_others_load():
+    with pytest.warns(RuntimeWarning, match=r"'ghost'.*no_such_module_xyz.*ModuleNotFoundError"):
+        backends = build(ep("ghost", "Thing", module="no_such_module_xyz"),
+                         ep("good", "GoodBackend"))
+    assert list(backends) == ["good"]
+
+
+def test_missing_attribute_warns():
+    with pytest.warns(RuntimeWarning, match=r"'nothing'.*failed to load.*AttributeError"):
+        backends = build(ep("nothing", "NoSuchClass"), ep("good", "GoodBackend"))
+    assert list(backends) == ["good"]
+
+
+@pytest.mark.parametrize("attr", ["NOT_A_BACKEND", "not_a_backend_function", "Spec"])
+def test_non_backend_object_is_skipped_with_warning(attr):
+    with pytest.warns(RuntimeWarning, match=r"'bogus'.*not a harness.registry.Backend"):
+        backends = build(ep("bogus", attr), ep("good", "GoodBackend"))
+    assert list(backends) == ["good"]
+
+
+def test_backend_that_cannot_be_created_warns():
+    with pytest.warns(RuntimeWarning, match=r"'noinit'.*could not be created.*cannot start"):
+        backends = build(ep("noinit", "FailsToConstruct"), ep("good", "GoodBackend"))
+    assert list(backends) == ["good"]
+
+
+def test_duplicate_same_object_is_silent_and_single_instance():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        backends = build(ep("good", "GoodBackend"), ep("good", "GoodBackend"))
+    assert list(backends) == ["good"]
+    assert isinstance(backends["good"], GoodBackend)
+
+
+def test_duplicate_different_objects_warns_and_keeps_one():
+    with pytest.warns(RuntimeWarning, match=r"'good' is provided by both"):
+        backends = build(ep("good", "GoodBackend"), ep("good", "OtherBackend"))
+    assert list(backends) == ["good"]
+    assert isinstance(backends["good"], (GoodBackend, OtherBackend))
+    assert backends["good"].name == "good"
+
+
+def test_builtin_gated_by_dependency_and_merged_with_entry_points():
+    builtins = {
+        "good": (MOD, "GoodBackend", "numpy"),  # dependency present
+        "absent": (MOD, "OtherBackend", "no_such_dependency_xyz"),  # silently skipped
+        "nested": (MOD, "OtherBackend", "no_such_parent_xyz.child"),
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        backends = build(ep("good", "GoodBackend"), ep("other", "OtherBackend"),
+                         builtins=builtins)
+    assert list(backends) == ["good", "other"]
+
+
+def test_builtin_that_fails_to_import_warns():
+    builtins = {"numbaish": ("no_such_module_xyz.sub", "X", "numpy")}
+    with pytest.warns(RuntimeWarning, match=r"built-in backend 'numbaish'"):
+        backends = build(ep("good", "GoodBackend"), builtins=builtins)
+    assert list(backends) == ["good"]
+
+
+def test_entry_point_name_is_the_registered_name():
+    with pytest.warns(RuntimeWarning, match=r"declares name 'good'; it is registered as 'alias'"):
+        backends = build(ep("alias", "GoodBackend"))
+    assert list(backends) == ["alias"]
+    assert isinstance(backends["alias"], GoodBackend)
+
+
+def test_unnamed_backend_takes_the_entry_point_name():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        backends = build(ep("anon", "UnnamedBackend"))
+    assert backends["anon"].name == "anon"
+    assert UnnamedBackend.name == ""  # the class itself is untouched
+
+
+def test_default_builtins_name_the_numba_backend():
+    assert registry.BUILTIN_BACKENDS["numba"] == ("backends.numba_ref", "NumbaBackend", "numba")
+    assert registry.ENTRY_POINT_GROUP == "sph_harness.backends"
+
+
+# --------------------------------------------------------------------------
+# cached listing and lookup
+# --------------------------------------------------------------------------
+
+def test_list_backends_is_cached_until_refresh(installed):
+    calls = installed(ep("good", "GoodBackend"))
+    first = registry.list_backends()
+    second = registry.list_backends()
+    assert list(first) == ["good"]
+    assert first["good"] is second["good"]
+    assert len(calls) == 1
+    first.clear()  # the caller's copy; the cache is untouched
+    assert list(registry.list_backends()) == ["good"]
+    registry.refresh()
+    registry.list_backends()
+    assert len(calls) == 2
+
+
+def test_get_backend(installed):
+    installed(ep("good", "GoodBackend"), ep("other", "OtherBackend"))
+    assert isinstance(registry.get_backend("good"), GoodBackend)
+    assert registry.get_backend("good") is registry.get_backend("good")
+
+
+def test_unknown_backend_message_lists_installed(installed):
+    installed(ep("other", "OtherBackend"), ep("good", "GoodBackend"))
+    with pytest.raises(UnknownBackendError) as info:
+        registry.get_backend("cuda")
+    assert str(info.value) == "unknown backend 'cuda'; installed: good, other"
+    assert "\n" not in str(info.value)
+    assert isinstance(info.value, HarnessError) and isinstance(info.value, KeyError)
+
+
+def test_unknown_backend_with_none_installed(installed):
+    installed()
+    with pytest.raises(UnknownBackendError, match=r"unknown backend 'numba'; installed: \(none\)"):
+        registry.get_backend("numba")
+
+
+def test_describe_backends(installed):
+    installed(ep("good", "GoodBackend"), ep("other", "OtherBackend"),
+              ep("flaky", "BrokenAvailability"))
+    infos = registry.describe_backends()
+    assert [i.name for i in infos] == ["flaky", "good", "other"]
+    assert all(isinstance(i, BackendInfo) for i in infos)
+    flaky, good, other = infos
+    assert good == BackendInfo(
+        name="good", version="1.2.3", available=True, reason="",
+        capabilities=GoodBackend.capabilities, description="a test backend",
+    )
+    assert other.available is False and other.reason == "no GPU found"
+    assert flaky.available is False and "driver crashed" in flaky.reason
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        good.name = "x"  # type: ignore[misc]
+
+
+# --------------------------------------------------------------------------
+# the Backend base class
+# --------------------------------------------------------------------------
+
+def test_capabilities_are_frozensets():
+    caps = Capabilities(cases=["a", "b"], schemes="standard")
+    assert caps.cases == frozenset({"a", "b"})
+    assert caps.schemes == frozenset({"standard"})  # a lone string is one name
+    assert caps.precisions == frozenset({"float64"})
+    assert caps.devices == frozenset({"cpu"})
+    assert all(isinstance(getattr(caps, f.name), frozenset)
+               for f in dataclasses.fields(caps))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        caps.cases = frozenset()  # type: ignore[misc]
+
+
+def test_base_backend_defaults():
+    b = Backend()
+    assert b.available() == (True, "")
+    with pytest.raises(NotImplementedError):
+        b.run(None)
+
+
+def test_check_accepts_supported_spec():
+    b = GoodBackend()
+    b.check(Spec())
+    b.check(Spec(case="wavemaker", scheme_params={"precision": "float32"}))
+    b.check(SimpleNamespace(case="taylor_green", scheme="standard", scheme_params={}))
+
+
+def test_check_refuses_case():
+    with pytest.raises(CapabilityError) as info:
+        GoodBackend().check(Spec(case="dam_break"))
+    msg = str(info.value)
+    assert msg == ("backend 'good' does not support case 'dam_break'; "
+                   "supported cases: taylor_green, wavemaker")
+    assert "\n" not in msg
+
+
+def test_check_refuses_scheme():
+    with pytest.raises(CapabilityError,
+                       match=r"backend 'other' does not support scheme 'standard'; "
+                             r"supported schemes: corrected$"):
+        OtherBackend().check(Spec(scheme="standard"))
+
+
+def test_check_refuses_precision_only_when_given():
+    other = OtherBackend()
+    other.check(Spec(scheme="corrected"))  # no precision key: nothing to check
+    with pytest.raises(CapabilityError,
+                       match=r"does not support precision 'float32'; "
+                             r"supported precisions: float64"):
+        other.check(Spec(scheme="corrected", scheme_params={"precision": "float32"}))
+
+
+def test_check_refuses_device_when_given():
+    with pytest.raises(CapabilityError, match=r"device 'gpu'; supported devices: cpu"):
+        GoodBackend().check(Spec(scheme_params={"device": "gpu"}))
