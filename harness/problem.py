@@ -7,6 +7,7 @@ array is float64 (or int8 for ``kind``) and has one entry per particle.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -89,6 +90,8 @@ class Problem:
     probes: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     eta_probes: np.ndarray = field(default_factory=lambda: np.zeros(0))
     probe_interval: float = 0.0
+    #: optional hook the backend calls as progress(t, steps) after each step
+    progress: Callable[[float, int], None] | None = None
 
     @property
     def n(self) -> int:

@@ -31,7 +31,7 @@ class NumbaBackend(Backend):
         devices=frozenset({"cpu"}),
     )
 
-    def run(self, problem, progress=None) -> xr.Dataset:
+    def run(self, problem) -> xr.Dataset:
         from .solver import simulate
 
-        return simulate(problem, progress=progress)
+        return simulate(problem, progress=problem.progress)

@@ -1,0 +1,74 @@
+"""Python API: the command line's operations for notebooks and scripts.
+
+>>> import harness
+>>> tree = harness.run("taylor_green", scheme="corrected", nx=32, t_end=0.5)
+>>> study = harness.verify("taylor_green", scheme="standard", nx=[16, 32, 64], t_end=0.5)
+>>> float(study["order"].sel(metric="l1_speed"))
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import xarray as xr
+
+from .cases import get_case
+from .errors import SpecError
+from .runner import run_spec
+from .spec import RunSpec, make_spec
+from .study import StudyResult, run_study
+
+
+def _specs(case: str, scheme: str | None, variant: str | None, *, nx=None, dp=None,
+           t_end=None, params: dict[str, Any] | None = None, seed: int = 0,
+           n_snapshots: int | None = None, output_times=None) -> list[RunSpec]:
+    if nx is not None and dp is not None:
+        raise SpecError("give either 'nx' or 'dp', not both")
+    values = nx if nx is not None else dp
+    key = "nx" if nx is not None else "dp"
+    if values is None:
+        values = [None]
+    elif not isinstance(values, (list, tuple)):
+        values = [values]
+    out = []
+    for v in values:
+        kw = {key: v} if v is not None else {}
+        out.append(make_spec(case, scheme or "auto", t_end=t_end, overrides=params or {},
+                             variant=variant, seed=seed, n_snapshots=n_snapshots,
+                             output_times=output_times, **kw))
+    return out
+
+
+def run(case: str, scheme: str | None = None, *, backend: str = "numba", nx: int | None = None,
+        dp: float | None = None, t_end: float | None = None, variant: str | None = None,
+        params: dict[str, Any] | None = None, out: str | Path | None = None, seed: int = 0,
+        n_snapshots: int | None = None, output_times: Sequence[float] | None = None,
+        ) -> xr.DataTree:
+    """Run one simulation and return its run tree (root: snapshots, norms, attrs;
+    child ``probes`` where the case has probes). Writes the run file under ``out``."""
+    (spec,) = _specs(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params,
+                     seed=seed, n_snapshots=n_snapshots, output_times=output_times)
+    return run_spec(spec, backend, out).tree
+
+
+def verify(case: str, scheme: str | None = None, *, backend: str = "numba",
+           nx: Sequence[int] | None = None, dp: Sequence[float] | None = None,
+           t_end: float | None = None, variant: str | None = None,
+           params: dict[str, Any] | None = None, out: str | Path | None = None,
+           seed: int = 0) -> xr.Dataset:
+    """Run a convergence study and return the study Dataset (norms per ``dp``, fitted
+    orders per ``metric``). Writes the run and study files under ``out``."""
+    return verify_result(case, scheme, backend=backend, nx=nx, dp=dp, t_end=t_end,
+                         variant=variant, params=params, out=out, seed=seed).dataset
+
+
+def verify_result(case, scheme=None, *, backend="numba", nx=None, dp=None, t_end=None,
+                  variant=None, params=None, out=None, seed=0, progress_factory=None,
+                  on_run=None) -> StudyResult:
+    specs = _specs(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
+    if len(specs) < 2:
+        raise SpecError("a convergence study needs at least two resolutions")
+    norms = get_case(case).norms
+    return run_study(specs, backend, norms, out, on_run=on_run,
+                     progress_factory=progress_factory)

@@ -1,0 +1,280 @@
+"""Command line: ``sph-harness backends | params | run | verify``.
+
+Options are defined once (:func:`_common`) and shared by the subcommands. Exit
+status: 0 success, 1 a run diverged or failed (recorded in its file), 2 bad input
+(one line on stderr, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from .errors import HarnessError, SpecError
+
+DEFAULT_OUT = Path("reports") / "runs"
+
+
+def _list(kind):
+    def parse(text: str):
+        try:
+            return [kind(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")
+    return parse
+
+
+def _assignment(text: str) -> tuple[str, str]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set expects NAME=VALUE, got {text!r}")
+    name, value = text.split("=", 1)
+    return name.strip(), value.strip()
+
+
+def _common(multi: bool) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(add_help=False)
+    p.add_argument("case", help="verification case (see `sph-harness params CASE`)")
+    p.add_argument("--backend", default="numba", help="solver backend (default: numba)")
+    p.add_argument("--scheme", default=None, choices=("standard", "corrected"),
+                   help="scheme variant (default: standard, or the variant's scheme)")
+    p.add_argument("--variant", default=None, help="named parameter preset (e.g. case4, SS)")
+    if multi:
+        p.add_argument("--nx", type=_list(int), help="particles per side, comma-separated")
+        p.add_argument("--dp", type=_list(float), help="particle spacings, comma-separated")
+    else:
+        p.add_argument("--nx", type=int, help="particles per side")
+        p.add_argument("--dp", type=float, help="particle spacing in metres")
+    p.add_argument("--t-end", type=float, default=None, help="end time in seconds")
+    p.add_argument("--set", dest="params", action="append", type=_assignment, default=[],
+                   metavar="NAME=VALUE", help="override a case or scheme parameter (repeatable)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (lattice perturbation)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder ({DEFAULT_OUT})")
+    p.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def _progress_factory(args):
+    if args.quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    def make(spec):
+        bar = tqdm(total=spec.t_end, unit="s", desc=f"{spec.case} dp={spec.dp:g}",
+                   file=sys.stderr, bar_format="{l_bar}{bar}| t={n:.3f}/{total:.3f} s "
+                   "[{elapsed}<{remaining}, {postfix}]", leave=False)
+        state = {"steps": 0}
+
+        def update(t, steps):
+            bar.n = min(t, spec.t_end)
+            if steps - state["steps"] >= 25:
+                rate = steps / max(bar.format_dict["elapsed"], 1e-9)
+                bar.set_postfix_str(f"{steps} steps, {rate:.0f} steps/s", refresh=False)
+                state["steps"] = steps
+                bar.refresh()
+        update.close = bar.close
+        return update
+    return make
+
+
+def _fmt(v, spec=".3e"):
+    try:
+        return "nan" if v is None or not math.isfinite(float(v)) else format(float(v), spec)
+    except (TypeError, ValueError):
+        return str(v)
+
+
+TABLE_COLS = (("nx", "nx", "d"), ("dp", "dp", ".4g"), ("particles", "n_particles", "d"),
+              ("steps", "steps", "d"), ("wall s", "wall_time", ".2f"),
+              ("pst/s", "throughput", ".3g"))
+
+
+def _row(values: dict, norms) -> list[str]:
+    cells = []
+    for _, key, f in TABLE_COLS:
+        v = values.get(key)
+        cells.append("-" if v is None or (isinstance(v, float) and not math.isfinite(v))
+                     else format(int(v) if f == "d" else float(v), f))
+    cells += [_fmt(values.get(n)) for n in norms]
+    cells.append(values.get("status", ""))
+    return cells
+
+
+def _print_table(rows: list[list[str]], header: list[str], stream) -> None:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
+    print("  ".join(h.rjust(w) for h, w in zip(header, widths)), file=stream)
+    for r in rows:
+        print("  ".join(c.rjust(w) for c, w in zip(r, widths)), file=stream)
+
+
+def _norm_labels(case):
+    from .cases import get_case
+
+    return list(get_case(case).norms)
+
+
+def cmd_backends(args) -> int:
+    from .registry import describe_backends
+
+    infos = describe_backends()
+    if args.json:
+        print(json.dumps([{
+            "name": i.name, "version": i.version, "available": i.available, "reason": i.reason,
+            "description": i.description,
+            "capabilities": {k: sorted(getattr(i.capabilities, k)) for k in
+                             ("cases", "schemes", "boundaries", "precisions", "devices")},
+        } for i in infos], indent=2))
+        return 0
+    for i in infos:
+        state = "available" if i.available else f"unavailable ({i.reason})"
+        print(f"{i.name} {i.version}: {state}")
+        if i.description:
+            print(f"    {i.description}")
+        c = i.capabilities
+        for k in ("cases", "schemes", "boundaries", "precisions", "devices"):
+            print(f"    {k}: {', '.join(sorted(getattr(c, k))) or '-'}")
+    return 0
+
+
+def cmd_params(args) -> int:
+    from .cases import get_case
+    from .spec import all_params
+
+    case = get_case(args.case)
+    rows = []
+    for owner, p in all_params(args.case):
+        default = p.default
+        if p.name in case.scheme_defaults and owner.startswith("scheme"):
+            default = f"{p.default} ({case.name}: {case.scheme_defaults[p.name]})"
+        if p.name == "c0":
+            default = "case default"
+        rows.append([p.name, owner, str(default), p.unit or "-", p.range_text(), p.doc])
+    if args.json:
+        print(json.dumps([dict(zip(("name", "owner", "default", "unit", "range", "doc"), r))
+                          for r in rows], indent=2))
+        return 0
+    _print_table(rows, ["name", "owner", "default", "unit", "allowed", "meaning"], sys.stdout)
+    return 0
+
+
+def _summary(result_norms, **extra):
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in {**extra, **result_norms}.items()}
+
+
+def cmd_run(args) -> int:
+    from .api import _specs
+    from .runner import run_spec
+
+    (spec,) = _specs(args.case, args.scheme, args.variant, nx=args.nx, dp=args.dp,
+                     t_end=args.t_end, params=dict(args.params), seed=args.seed)
+    factory = _progress_factory(args)
+    progress = factory(spec) if factory else None
+    try:
+        res = run_spec(spec, args.backend, args.out, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()
+    attrs = res.attrs
+    norms = _norm_labels(args.case)
+    out = sys.stderr if args.json else sys.stdout
+    header = [c[0] for c in TABLE_COLS] + [f"L1 {n}" if n.startswith("l1") else n
+                                           for n in norms] + ["status"]
+    _print_table([_row({**attrs, **res.norms}, norms)], header, out)
+    if res.status != "ok":
+        print(f"run {res.status}: {res.reason}", file=sys.stderr)
+    print(f"run file: {res.path}", file=out)
+    if args.json:
+        print(json.dumps(_summary(res.norms, run_file=str(res.path), status=res.status,
+                                  reason=res.reason, steps=attrs.get("steps"),
+                                  wall_time=attrs.get("wall_time"),
+                                  throughput=attrs.get("throughput"))))
+    return 0 if res.status == "ok" else 1
+
+
+def cmd_verify(args) -> int:
+    from .api import verify_result
+
+    norms = _norm_labels(args.case)
+    out = sys.stderr if args.json else sys.stdout
+    res = verify_result(args.case, args.scheme, backend=args.backend, nx=args.nx, dp=args.dp,
+                        t_end=args.t_end, variant=args.variant, params=dict(args.params),
+                        out=args.out, seed=args.seed,
+                        progress_factory=_progress_factory(args))
+    ds = res.dataset
+    header = [c[0] for c in TABLE_COLS] + [f"L1 {n}" if n.startswith("l1") else n
+                                           for n in norms] + ["status"]
+    rows = []
+    for i in range(ds.sizes["dp"]):
+        vals = {k: ds[k].values[i].item() for k in ds.data_vars if "dp" in ds[k].dims}
+        vals["dp"] = float(ds["dp"].values[i])
+        rows.append(_row(vals, norms))
+    _print_table(rows, header, out)
+    print("", file=out)
+    orders = {}
+    for n in norms:
+        f = ds.sel(metric=n)
+        orders[n] = {k: float(f[k]) for k in ("order", "order_stderr", "order_ci_low",
+                                               "order_ci_high", "gci_order", "gci_fine")}
+        o = orders[n]
+        print(f"order of {n:10s}: {_fmt(o['order'], '.3f')} +- {_fmt(o['order_stderr'], '.3f')}"
+              f"  (95% CI {_fmt(o['order_ci_low'], '.3f')} .. {_fmt(o['order_ci_high'], '.3f')};"
+              f" three-grid {_fmt(o['gci_order'], '.3f')}, GCI_fine {_fmt(o['gci_fine'], '.2e')})",
+              file=out)
+    print(f"study file: {res.path}", file=out)
+    bad = [r for r in res.runs if r.status != "ok"]
+    for r in bad:
+        print(f"run dp={r.spec.dp:g} {r.status}: {r.reason}", file=sys.stderr)
+    if args.json:
+        clean = lambda d: {k: (None if not math.isfinite(v) else v) for k, v in d.items()}
+        print(json.dumps({
+            "study_file": str(res.path),
+            "runs": [_summary(r.norms, dp=r.spec.dp, status=r.status, run_file=str(r.path),
+                              throughput=r.attrs.get("throughput")) for r in res.runs],
+            "orders": {n: clean(o) for n, o in orders.items()},
+        }))
+    return 1 if bad else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sph-harness",
+        description="Verification and benchmark harness for weakly-compressible SPH solvers.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("backends", help="list discovered solver backends")
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(func=cmd_backends)
+    pp = sub.add_parser("params", help="list every parameter of a case with defaults and ranges")
+    pp.add_argument("case")
+    pp.add_argument("--json", action="store_true")
+    pp.set_defaults(func=cmd_params)
+    r = sub.add_parser("run", parents=[_common(False)], help="run one simulation")
+    r.set_defaults(func=cmd_run)
+    v = sub.add_parser("verify", parents=[_common(True)],
+                       help="convergence study over several resolutions")
+    v.set_defaults(func=cmd_verify)
+    return parser
+
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse prints its own one-line usage error
+        return int(exc.code or 0) if exc.code in (0, None) else 2
+    try:
+        return int(args.func(args))
+    except HarnessError as exc:
+        print(f"sph-harness: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("sph-harness: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""Run one simulation: validate, build, time, attach references and provenance, store.
+
+The runner owns everything around a backend's ``run``: the capability check before
+any work, building particles from the case, wall-clock timing and throughput, the
+analytical reference beside every simulated field, the error norms, provenance,
+and the atomic write of the run file. A backend that raises is recorded as
+``failed`` with its message; a run that diverges is recorded as ``diverged`` with
+the time and reason; in both cases the completed snapshots are kept.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import xarray as xr
+
+from . import metrics, storage
+from .cases import get_case
+from .errors import HarnessError
+from .problem import KIND_NAMES, Problem
+from .provenance import collect
+from .registry import get_backend
+from .spec import RunSpec
+
+VARIABLE_META = {
+    "x": ("m", "horizontal position"),
+    "z": ("m", "vertical position (up)"),
+    "u": ("m s-1", "horizontal velocity"),
+    "w": ("m s-1", "vertical velocity"),
+    "p": ("Pa", "pressure"),
+    "rho": ("kg m-3", "density"),
+    "u_ref": ("m s-1", "analytical horizontal velocity"),
+    "w_ref": ("m s-1", "analytical vertical velocity"),
+    "p_ref": ("Pa", "analytical pressure"),
+    "eta": ("m", "free-surface elevation above still water"),
+    "eta_ref": ("m", "analytical free-surface elevation"),
+    "l1_speed": ("1", "L1 relative error of |v|, eq. (22): sum|v - v_ref| / sum|v_ref|"),
+    "l1_u": ("1", "L1 relative error of u, eq. (22)"),
+    "l1_w": ("1", "L1 relative error of w, eq. (22)"),
+    "l1_p": ("1", "L1 relative error of the mean-removed pressure"),
+    "linf_peak": ("1", "relative error of the peak speed | max|v| - U e^{bt} | / U e^{bt}"),
+}
+
+
+@dataclass
+class RunResult:
+    """A finished run: its spec, the stored tree, where it was written, and its norms."""
+
+    spec: RunSpec
+    backend: str
+    tree: xr.DataTree
+    path: Path | None
+    status: str
+    reason: str
+    norms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def attrs(self) -> dict:
+        return dict(self.tree.attrs)
+
+    @property
+    def dataset(self) -> xr.Dataset:
+        return self.tree.to_dataset()
+
+
+def _annotate(ds: xr.Dataset) -> None:
+    for name, var in ds.variables.items():
+        if name in VARIABLE_META:
+            unit, long = VARIABLE_META[name]
+            var.attrs.setdefault("units", unit)
+            var.attrs.setdefault("long_name", long)
+    if "snapshot_time" in ds.coords:
+        ds["snapshot_time"].attrs.update(units="s", long_name="snapshot time")
+    if "time" in ds.coords:
+        ds["time"].attrs.update(units="s", long_name="probe sample time")
+    if "kind" in ds:
+        ds["kind"].attrs.update(
+            long_name="particle kind",
+            flag_values=list(KIND_NAMES),
+            flag_meanings=" ".join(KIND_NAMES.values()),
+        )
+
+
+def particle_norms(case, spec: RunSpec, snaps: xr.Dataset) -> xr.Dataset:
+    """Add u_ref, w_ref, p_ref beside the snapshots and the norms per snapshot time."""
+    if snaps.sizes.get("snapshot_time", 0) == 0:
+        return snaps
+    refs = {k: [] for k in ("u_ref", "w_ref", "p_ref")}
+    norms = {k: [] for k in ("l1_speed", "l1_u", "l1_w", "l1_p", "linf_peak")}
+    fluid = snaps["kind"].values == 0
+    for it, t in enumerate(snaps["snapshot_time"].values):
+        x, z = snaps["x"].values[it], snaps["z"].values[it]
+        ref = case.reference_particles(spec, float(t), x, z)
+        if not ref:
+            return snaps
+        for k in refs:
+            refs[k].append(ref[k])
+        u, w, p = (snaps[v].values[it][fluid] for v in ("u", "w", "p"))
+        ur, wr, pr = ref["u_ref"][fluid], ref["w_ref"][fluid], ref["p_ref"][fluid]
+        norms["l1_speed"].append(_safe(metrics.l1_speed, ur, wr, u, w))
+        norms["l1_u"].append(_safe(metrics.l1_relative, ur, u))
+        norms["l1_w"].append(_safe(metrics.l1_relative, wr, w))
+        norms["l1_p"].append(_safe(metrics.pressure_l1, pr, p))
+        norms["linf_peak"].append(_safe(metrics.linf_peak_decay, u, w, ref["peak_ref"]))
+    for k, v in refs.items():
+        snaps[k] = (("snapshot_time", "particle"), np.stack(v))
+    for k, v in norms.items():
+        snaps[k] = (("snapshot_time",), np.asarray(v, float))
+    return snaps
+
+
+def _safe(fn, *args) -> float:
+    try:
+        return float(fn(*args))
+    except ValueError:
+        return math.nan
+
+
+def final_norms(tree: xr.DataTree) -> dict[str, float]:
+    """The norms at the last stored snapshot (and the probe norms, if any)."""
+    out: dict[str, float] = {}
+    root = tree.to_dataset()
+    for k in ("l1_speed", "l1_u", "l1_w", "l1_p", "linf_peak"):
+        if k in root and root.sizes.get("snapshot_time", 0):
+            out[k] = float(root[k].values[-1])
+    for k, v in tree.attrs.items():
+        if k.startswith("probe_l1_") or k in ("amplitude_ratio_u", "phase_lag_u",
+                                              "amplitude_ratio_w", "phase_lag_w"):
+            out[k] = float(v)
+    return out
+
+
+def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None = None,
+             progress: Callable[[float, int], None] | None = None) -> RunResult:
+    """Run ``spec`` on ``backend``; write the run file under ``out_dir`` if given."""
+    be = get_backend(backend)
+    ok, why = be.available()
+    if not ok:
+        raise HarnessError(f"backend '{backend}' is not available here: {why}")
+    be.check(spec)
+    case = get_case(spec.case)
+    problem: Problem = case.build(spec)
+    problem.progress = progress
+    prov = collect()
+    started = dt.datetime.now(dt.timezone.utc)
+    t0 = time.perf_counter()
+    try:
+        ds = be.run(problem)
+        status, reason = str(ds.attrs.get("status", "ok")), str(ds.attrs.get("reason", ""))
+    except HarnessError:
+        raise
+    except Exception as exc:  # a backend bug must not lose the study
+        ds = xr.Dataset(coords={"snapshot_time": np.zeros(0), "particle": np.arange(problem.n)})
+        ds["kind"] = (("particle",), problem.kind)
+        status = "failed"
+        reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        ds.attrs["traceback"] = traceback.format_exc()[-4000:]
+    wall = time.perf_counter() - t0
+    ended = dt.datetime.now(dt.timezone.utc)
+
+    probe_vars = [v for v in ds.data_vars if str(v).startswith("probe_")]
+    snaps = ds.drop_vars(probe_vars + [c for c in ("time", "probe") if c in ds.coords],
+                         errors="ignore")
+    snaps = particle_norms(case, spec, snaps)
+    _annotate(snaps)
+    if storage.check_finite(snaps) and status == "ok":
+        status, reason = "diverged", "non-finite values in the stored fields"
+
+    steps = int(ds.attrs.get("steps", 0))
+    attrs = {
+        "title": f"sph-harness run: {spec.case} / {spec.scheme} on {backend}",
+        "Conventions": "CF-1.8",
+        "case": spec.case,
+        "scheme": spec.scheme,
+        "variant": spec.variant,
+        "dp": spec.dp,
+        "h": problem.h,
+        "c0_used": problem.c0,
+        "nu": problem.nu,
+        "t_end": spec.t_end,
+        "seed": spec.seed,
+        "n_particles": problem.n,
+        "n_fluid": problem.count(0),
+        "n_wall": problem.count(1),
+        "n_piston": problem.count(2),
+        "steps": steps,
+        "wall_time": wall,
+        "throughput": problem.n * steps / wall if wall > 0 else math.nan,
+        "throughput_units": "particle-steps per second",
+        "backend": backend,
+        "backend_version": be.version,
+        "start_time": started.isoformat(),
+        "end_time": ended.isoformat(),
+        "status": status,
+        "reason": reason,
+        "spec_hash": spec.content_hash(),
+        "spec_json": spec.to_json(),
+        **{f"case_{k}": v for k, v in spec.case_params.items()},
+        **{f"scheme_{k}": v for k, v in spec.scheme_params.items()},
+        **{k: v for k, v in ds.attrs.items() if k not in ("status", "reason", "steps")},
+        **prov.as_attrs(),
+    }
+    nx = case.nx_of(spec.case_params, spec.dp)
+    if nx is not None:
+        attrs["nx"] = nx
+    snaps.attrs = attrs
+    children = {}
+    if probe_vars:
+        probes = case.probe_dataset(spec, problem, ds)
+        _annotate(probes)
+        children["probes"] = xr.DataTree(probes)
+        attrs.update(case.probe_norms(spec, probes))
+        snaps.attrs = attrs
+    tree = xr.DataTree(snaps, children=children)
+    path = None
+    if out_dir is not None:
+        path = storage.run_path(out_dir, spec.case, spec.scheme, spec.dp, backend,
+                                spec.content_hash())
+        storage.write_run(tree, path)
+    return RunResult(spec, backend, tree, path, status, reason, final_norms(tree))
