@@ -37,6 +37,9 @@ _COMMON = (
           lo=0.0, hi=1.0),
     Param("viscosity", "artificial", "", "viscosity model", kind="choice",
           choices=("artificial", "laminar", "laminar+artificial", "none")),
+    Param("laminar_form", "lo_shao", "", "laminar viscosity operator: Lo and Shao (DualSPHysics) "
+          "or the consistent (normalised, gradient-corrected) Laplacian", kind="choice",
+          choices=("lo_shao", "consistent")),
     Param("alpha", 0.01, "1", "artificial viscosity coefficient of eq. (10)", lo=0.0, hi=10.0),
     Param("ddt", "fourtakas", "", "density diffusion term", kind="choice",
           choices=("none", "molteni", "fourtakas")),
@@ -87,7 +90,8 @@ SCHEMES: dict[str, SchemeDef] = {
         # the paper's neighbourhood coefficient 0.85 and shifting coefficient -20
         # (section 3); without shifting the non-conservative corrected operator lets
         # the particles cluster within a few tenths of a second (det B^-1 -> 0)
-        table(tuple(replace(p, default={"coefh": 0.85, "shifting": -20.0}.get(p.name, p.default))
+        table(tuple(replace(p, default={"coefh": 0.85, "shifting": -20.0,
+                                                       "laminar_form": "consistent"}.get(p.name, p.default))
                     for p in _COMMON) + _CORRECTED),
     ),
 }

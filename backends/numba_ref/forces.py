@@ -15,7 +15,14 @@ One gather loop over each particle's neighbours computes, for particle i:
   Pi_ij = -alpha cbar mu_ij / rhobar for v_ij . r_ij < 0,
   mu_ij = h v_ij . r_ij / (r_ij^2 + eta^2), eta^2 = 0.01 h^2;
 * laminar viscosity (Lo and Shao 2002; Morris et al. 1997):
-  sum_j 4 nu m_j (r_ij . grad_i W_ij) v_ij / ((rho_i + rho_j)(r_ij^2 + eta^2)).
+  sum_j 4 nu m_j (r_ij . grad_i W_ij) v_ij / ((rho_i + rho_j)(r_ij^2 + eta^2));
+  or, with ``lap_form`` = 1, the consistent Laplacian (this harness's extension of
+  the corrected scheme, in the spirit of Fatehi and Manzari 2011):
+  nu kappa_i 2 sum_j V_j |F_ij| r^2/(r^2 + eta^2) [v_j - v_i - (r_ji . grad) v_i],
+  with grad v_i the corrected gradient and kappa_i = 2 / sum_j V_j |F_ij| r^4/(r^2 + eta^2),
+  which is exact for linear and isotropic quadratic fields on any particle set. The
+  Lo and Shao form underestimates the Laplacian by ~5 % on a regular lattice at
+  h/dp = 1.2 (a resolution-independent error that stalls Taylor-Green convergence).
 
 ``corr[i]`` chooses the operator of particle i (1: corrected, 0: standard), so the
 corrected scheme can fall back to eqs. (9) and (11) on free-surface particles
@@ -36,6 +43,7 @@ DDT_NONE, DDT_MOLTENI, DDT_FOURTAKAS = 0, 1, 2
 @njit(cache=True)
 def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bmat, include,
              h, c0, rho0, gamma, alpha, nu, visc, ddt, delta, gx, gz,
+             lap_form, lap_norm, dudx, dudz, dwdx, dwdz,
              ax, az, drho):
     """Fill ax, az, drho; return max_i max_j |h v_ij . r_ij / (r^2 + eta^2)| (for dt)."""
     n = count.size
@@ -110,9 +118,15 @@ def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bm
                 acz -= mass[j] * pi_ij * gwz
             # laminar viscosity (Lo and Shao)
             if visc == VISC_LAMINAR or visc == VISC_BOTH:
-                lam = 4.0 * nu * mass[j] * (f * r2) / ((rho_i + rho_j) * (r2 + eta2))
-                acx += lam * vx
-                acz += lam * vz
+                if lap_form == 1:
+                    lam = 2.0 * nu * lap_norm[i] * vol_j * (-f * r2) / (r2 + eta2)
+                    # v_j - v_i - (r_ji . grad) v_i, r_ji = -(dx, dz)
+                    acx += lam * (-vx + dx * dudx[i] + dz * dudz[i])
+                    acz += lam * (-vz + dx * dwdx[i] + dz * dwdz[i])
+                else:
+                    lam = 4.0 * nu * mass[j] * (f * r2) / ((rho_i + rho_j) * (r2 + eta2))
+                    acx += lam * vx
+                    acz += lam * vz
         drho[i] = rho_i * dr + 2.0 * delta * h * c0 * diff
         if moves[i]:
             ax[i] = acx + gx

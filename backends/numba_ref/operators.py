@@ -120,3 +120,19 @@ def kernel_sums(nbr, count, wk, fk, dxs, dzs, volume, self_w, wsum, cgx, cgz):
         wsum[i] = s
         cgx[i] = gx
         cgz[i] = gz
+
+
+@njit(cache=True)
+def laplacian_norm(nbr, dxs, dzs, count, fk, volume, include, h, out):
+    """kappa_i = 2 / sum_j V_j |F_ij| r^4 / (r^2 + eta^2): the factor that makes the
+    Brookshaw/Morris Laplacian exact for f = |r - r_i|^2 (continuum value 1)."""
+    eta2 = 0.01 * h * h
+    for i in range(count.size):
+        s = 0.0
+        for k in range(count[i]):
+            j = nbr[i, k]
+            if not include[j]:
+                continue
+            r2 = dxs[i, k] ** 2 + dzs[i, k] ** 2
+            s += volume[j] * (-fk[i, k]) * r2 * r2 / (r2 + eta2)
+        out[i] = 2.0 / s if s > 0.0 else 0.0

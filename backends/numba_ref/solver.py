@@ -70,6 +70,8 @@ class Evaluation:
         self.det_a = np.ones(n)
         self.b_ok = np.zeros(n, np.uint8)
         self.wsum, self.cgx, self.cgz = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.lap_norm = np.ones(n)
+        self.gux, self.guz, self.gwx, self.gwz = (np.zeros(n) for _ in range(4))
 
 
 class Simulation:
@@ -87,6 +89,7 @@ class Simulation:
         self.gamma = float(sp["gamma"])
         self.visc = VISC_IDS[sp["viscosity"]]
         self.ddt = DDT_IDS[sp["ddt"]]
+        self.lap_form = 1 if sp["laminar_form"] == "consistent" else 0
         self.progress = progress
         n = problem.n
         self.x, self.z = problem.x.copy(), problem.z.copy()
@@ -129,6 +132,13 @@ class Simulation:
         if needs_sums:
             operators.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
                                   self.self_w, ev.wsum, ev.cgx, ev.cgz)
+        laminar = self.visc in (forces.VISC_LAMINAR, forces.VISC_BOTH)
+        if laminar and self.lap_form == 1:
+            operators.laplacian_norm(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
+                                     self.include, self.h, ev.lap_norm)
+            for f, gx_, gz_ in ((u, ev.gux, ev.guz), (w, ev.gwx, ev.gwz)):
+                operators.corrected_gradient(f, tab.nbr, tab.dx, tab.dz, tab.count, self.fk,
+                                             volume, ev.bmat, gx_, gz_)
         t2 = time.perf_counter()
         eos.pressure(rho, pb.rho0, self.c0, self.gamma, self.sp["background_pressure"], ev.p)
         mu_max = forces.interact(
@@ -136,7 +146,7 @@ class Simulation:
             self.kind, self.moves, self.corr, ev.bmat, self.include,
             self.h, self.c0, pb.rho0, self.gamma, self.sp["alpha"], pb.nu, self.visc,
             self.ddt, self.sp["ddt_coefficient"], pb.gravity[0], pb.gravity[1],
-            ev.ax, ev.az, ev.drho,
+            self.lap_form, ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz, ev.ax, ev.az, ev.drho,
         )
         t3 = time.perf_counter()
         self.times.neighbours += t1 - t0
