@@ -35,7 +35,7 @@ def _assignment(text: str) -> tuple[str, str]:
 
 
 def _common(multi: bool) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(add_help=False)
+    p = _OneLineParser(add_help=False)
     p.add_argument("case", help="verification case (see `sph-harness params CASE`)")
     p.add_argument("--backend", default="numba", help="solver backend (default: numba)")
     p.add_argument("--scheme", default=None, choices=("standard", "corrected"),
@@ -239,11 +239,18 @@ def cmd_verify(args) -> int:
     return 1 if bad else 0
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse that reports a usage error as one line (exit status 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="sph-harness",
         description="Verification and benchmark harness for weakly-compressible SPH solvers.")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_OneLineParser)
     b = sub.add_parser("backends", help="list discovered solver backends")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_backends)
@@ -264,8 +271,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse prints its own one-line usage error
-        return int(exc.code or 0) if exc.code in (0, None) else 2
+    except SystemExit as exc:  # _OneLineParser printed its one-line usage error
+        return 0 if exc.code in (0, None) else 2
     try:
         return int(args.func(args))
     except HarnessError as exc:

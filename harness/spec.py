@@ -71,6 +71,18 @@ class RunSpec:
         return RunSpec(**d)
 
 
+def _integer(name: str, value: Any, lo: int, hi: int) -> int:
+    """An integer field in [lo, hi], or a one-line SpecError naming it."""
+    ok = not isinstance(value, bool)
+    try:
+        ok = ok and math.isfinite(float(value)) and int(value) == float(value)
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok or not (lo <= int(value) <= hi):
+        raise SpecError(f"'{name}' = {value!r} is out of range; allowed an integer in [{lo}, {hi}]")
+    return int(value)
+
+
 def _positive(name: str, value: Any, hi: float | None = None) -> float:
     try:
         v = float(value)
@@ -156,9 +168,7 @@ def make_spec(
     if dp is not None and nx is not None:
         raise SpecError("give either 'dp' or 'nx', not both")
     if nx is not None:
-        if isinstance(nx, bool) or int(nx) != nx or int(nx) < 4 or int(nx) > 4096:
-            raise SpecError(f"'nx' = {nx!r} is out of range; allowed an integer in [4, 4096]")
-        dp = case_def.dp_from_nx(case_params, int(nx))
+        dp = case_def.dp_from_nx(case_params, _integer("nx", nx, 4, 4096))
     if dp is None:
         dp = case_def.default_dp(case_params)
     dp = _positive("dp", dp)
@@ -168,9 +178,7 @@ def make_spec(
     t_end = _positive("t_end", t_end, hi=1e4)
 
     if output_times is None:
-        n = 2 if n_snapshots is None else int(n_snapshots)
-        if n < 1 or n > 1000:
-            raise SpecError(f"'n_snapshots' = {n_snapshots!r} is out of range; allowed [1, 1000]")
+        n = 2 if n_snapshots is None else _integer("n_snapshots", n_snapshots, 1, 1000)
         output_times = [t_end * i / (n - 1) for i in range(n)] if n > 1 else [t_end]
     times = []
     for t in output_times:
@@ -186,8 +194,7 @@ def make_spec(
     if probe_interval is None:
         probe_interval = 0.01
     probe_interval = _positive("probe_interval", probe_interval, hi=t_end)
-    if isinstance(seed, bool) or int(seed) != seed or seed < 0:
-        raise SpecError(f"'seed' = {seed!r} must be a non-negative integer")
+    seed = _integer("seed", seed, 0, 2**63 - 1)
 
     return RunSpec(
         case=case,
@@ -204,21 +211,28 @@ def make_spec(
 
 
 def all_params(case: str, scheme: str | None = None) -> list[tuple[str, Any]]:
-    """(owner, Param) for every parameter of a case and the schemes (for ``params``)."""
+    """(owner, Param) for every parameter of a case and of the schemes (for ``params``).
+
+    A scheme parameter shared by both schemes with the same default is listed once
+    as ``scheme``; one whose default differs, or that only one scheme has, is listed
+    per scheme (``scheme:corrected``) with that scheme's default.
+    """
     from .cases import get_case
     from .schemes import SCHEMES
 
     case_def = get_case(case)
     rows: list[tuple[str, Any]] = [(f"case:{case}", p) for p in case_def.params.values()]
-    seen = set()
-    for sname, sdef in SCHEMES.items():
-        if scheme and sname != scheme:
+    names: list[str] = []
+    for sdef in SCHEMES.values():
+        names += [n for n in sdef.params if n not in names]
+    for name in names:
+        owners = [(s, d.params[name]) for s, d in SCHEMES.items()
+                  if name in d.params and (not scheme or s == scheme)]
+        if not owners:
             continue
-        for p in sdef.params.values():
-            if p.name in seen:
-                continue
-            seen.add(p.name)
-            owner = "scheme" if all(p.name in s.params for s in SCHEMES.values()) else f"scheme:{sname}"
-            rows.append((owner, p))
+        shared = len(owners) == len(SCHEMES) and len({repr(p.default) for _, p in owners}) == 1
+        if shared:
+            rows.append(("scheme", owners[0][1]))
+        else:
+            rows += [(f"scheme:{s}", p) for s, p in owners]
     return rows
-

@@ -158,6 +158,6 @@ def test_periodic_length_below_three_cells_is_refused(px, pz, axis_len):
     radius = 0.2 if pz else 0.4
     with pytest.raises(ValueError, match="at least 3 cells") as exc:
         make_grid(dom, radius, x, z)
-    assert f"{axis_len:g}" in str(exc.value)
+    assert f"periodic length {axis_len:g} " in str(exc.value)
     # the same geometry without periodicity on that axis builds a grid
     make_grid(Domain(0.0, 1.0, 0.0, 0.5), radius, x, z)

@@ -5,8 +5,9 @@ from __future__ import annotations
 from ..errors import SpecError
 from .base import Case
 from .taylor_green import TaylorGreenCase
+from .wavemaker import WavemakerCase
 
-CASES: dict[str, Case] = {c.name: c for c in (TaylorGreenCase(),)}
+CASES: dict[str, Case] = {c.name: c for c in (TaylorGreenCase(), WavemakerCase())}
 
 
 def get_case(name: str) -> Case:

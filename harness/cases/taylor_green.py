@@ -85,6 +85,12 @@ class TaylorGreenCase(Case):
         pres = tg.pressure(x, z, 0.0)
         c0, gamma = sp["c0"], sp["gamma"]
         b = c0 * c0 * p["rho0"] / gamma
+        if float(pres.min()) <= -b:
+            raise SpecError(
+                f"c0 = {c0:g} m/s is too small for velocity = {p['velocity']:g} m/s: the "
+                f"equation of state has no density for the initial pressure "
+                f"(need U/c0 < sqrt(2/gamma) = {math.sqrt(2.0 / gamma):.3g})"
+            )
         # the EOS pressure is p_exact + background_pressure, so rho follows from p_exact
         rho = p["rho0"] * (1.0 + pres / b) ** (1.0 / gamma)
         mass = rho * dp * dp  # every particle starts with volume dp^2

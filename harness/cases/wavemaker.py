@@ -1,0 +1,345 @@
+"""Case ``wavemaker``: the paper's piston wave flume (its Table 1), second-order Stokes waves.
+
+Geometry and coordinates
+    x from the piston's rest position (the fluid-side face of the piston at rest is
+    x = 0), z up from the bed, so the paper's probe point (6, 0, 0.4) is x = 6 m,
+    z = 0.4 m. The analytical reference uses z measured from the still-water level,
+    z_swl = z - depth (REFERENCES.md convention).
+
+Fluid
+    A lattice of ``nx = round(L / dp)`` columns of spacing ``dx = L / nx`` and
+    ``nz = round(d / dp)`` rows of spacing ``dz = d / nz``, at x = (i + 1/2) dx and
+    z = (j + 1/2) dz: each particle stands for a dx x dz cell, so the column is
+    filled to exactly the still-water depth d (0.66 m is not a whole number of rows
+    at dp = 0.04; a 2 cm shallower column would shift the phase at the probe by about
+    0.1 rad). The run file records ``depth_filled`` = nz dz and the spacings.
+    Hydrostatic pressure p = rho0 g (d - z), the density the equation of state gives
+    for it (the scheme's c0 and gamma), and mass = rho dx dz.
+
+Boundaries
+    The bed (kind WALL) lies at z = -(l + 1/2) dz, the piston (kind PISTON) at
+    x = -(l + 1/2) dx + X(t), the right wall (WALL) at x = L + (l + 1/2) dx, each with
+    ``boundary_layers`` layers (default ceil(2h/dp) + 1, so a fluid particle touching
+    the boundary line still has a full kernel support), on the same lattice spacing.
+    The bed runs under the right wall and, to the left, under the piston's whole
+    travel plus one piston thickness. Boundary particles start with the hydrostatic
+    density of their height (rho0 above the water) and mass rho dx dz. The side
+    walls and the piston rise to ``piston_height`` (default d + 2H).
+
+Piston
+    X(t) = F(t) [(S0/2) sin(omega t) + a2 sin(2 omega t)] (Biesel first order, Madsen
+    1971 second order; a2 = 0 for ``wave_order`` = 1), F the ramp of
+    :func:`references.piston.ramp` over ``ramp_periods`` periods (default 2), so
+    position and velocity start from zero with zero slope. ``piston_enabled`` =
+    false keeps the piston still (a still tank, for tests).
+
+Damping
+    Over the last ``damping_length`` of the flume (default one linear wavelength,
+    4.52 m for the paper's wave): v <- v max(0, 1 - dt lam s^2), s = clamp((x - x0) /
+    (x1 - x0), 0, 1), lam = ``damping_lambda`` (DualSPHysics's redumax, default 10),
+    applied to fluid particles after each corrector. This is DualSPHysics's form
+    (numerator x - x0, strongest at the far wall); the paper's eq. (21) prints
+    x - x1, which would damp most where the zone starts and not at all at the wall
+    (REFERENCES.md, "Damping zone").
+
+Probes and reference
+    A velocity probe at (probe_x, probe_z) (Shepard-normalised kernel interpolation
+    of the fluid particles, NaN with a flag where the support is too thin) and a
+    free-surface elevation probe at probe_x, sampled every ``spec.probe_interval``
+    (default 0.01 s). The reference is second-order Stokes theory
+    (:class:`references.StokesWave2`) with theta = k x - omega t at the probe, for the
+    same wave order. The velocity compared is the Eulerian velocity at the fixed
+    point: the theory has no return current, which a closed flume carries (about
+    -0.017 m/s for the paper's flume); the L1 norm contains it, the fitted
+    amplitude ratio and phase lag do not (they fit a mean separately), and
+    ``probe_mean_u`` records it. Norms (eq. (22)) are taken over the settled window
+    [window_start, window_end] (default 5 s to 15 s, five periods after the
+    transient).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+import numpy as np
+import xarray as xr
+
+from references import StokesWave2, paddle_amplitudes, stroke, validity, wavenumber
+
+from .. import metrics
+from ..errors import SpecError
+from ..params import Param, table
+from ..problem import FLUID, PISTON, WALL, DampingZone, Domain, PistonMotion, Problem
+from ..spec import RunSpec
+from .base import Case
+
+#: bits of the ``flag`` probe variable
+FLAG_VELOCITY_THIN = 1   # Shepard sum at the velocity probe below 0.5: u, w are NaN
+FLAG_ETA_NONE = 2        # no free-surface crossing found on the probe's vertical: eta is NaN
+
+Z_CONVENTION = ("z up from the bed (x from the piston's rest position); the Stokes "
+                "reference is evaluated at z_swl = z - depth")
+VELOCITY_COMPARED = ("Eulerian velocity at the fixed probe point (Shepard-normalised kernel "
+                     "interpolation of fluid particles) against second-order Stokes theory, "
+                     "which has no return current")
+
+
+def wave(p: Mapping[str, Any]) -> StokesWave2:
+    return StokesWave2(p["wave_height"], p["period"], p["depth"], p["gravity"],
+                       int(p["wave_order"]))
+
+
+def damping_length(p: Mapping[str, Any]) -> float:
+    """The damping zone's length: the parameter, or one linear wavelength when it is 0."""
+    if p["damping_length"] > 0.0:
+        return float(p["damping_length"])
+    return 2.0 * math.pi / wavenumber(p["period"], p["depth"], p["gravity"])
+
+
+def piston_height(p: Mapping[str, Any]) -> float:
+    if p["piston_height"] > 0.0:
+        return float(p["piston_height"])
+    return float(p["depth"] + 2.0 * p["wave_height"])
+
+
+class WavemakerCase(Case):
+    name = "wavemaker"
+    doc = "2-D piston wave flume of the paper's Table 1 against second-order Stokes theory"
+    params = table((
+        Param("flume_length", 15.5, "m", "length of the fluid from the piston at rest to the "
+              "right wall", lo=0.0, hi=1e3, lo_open=True),
+        Param("depth", 0.66, "m", "still-water depth d", lo=0.0, hi=100.0, lo_open=True),
+        Param("wave_height", 0.15, "m", "target wave height H", lo=0.0, hi=100.0,
+              lo_open=True),
+        Param("period", 2.0, "s", "wave period T", lo=0.0, hi=1e3, lo_open=True),
+        Param("wave_order", 2, "1", "Stokes order of the paddle law and of the reference "
+              "(1: Biesel, 2: Madsen 1971)", kind="int", lo=1, hi=2),
+        Param("probe_x", 6.0, "m", "velocity and elevation probe, distance from the piston",
+              lo=0.0, hi=1e3, lo_open=True),
+        Param("probe_z", 0.4, "m", "velocity probe height above the bed", lo=0.0, hi=100.0,
+              lo_open=True),
+        Param("damping_length", 0.0, "m", "length of the damping zone at the right end; "
+              "0 takes one linear wavelength (4.52 m for the default wave)", lo=0.0, hi=1e3),
+        Param("damping_lambda", 10.0, "s-1", "damping coefficient lambda of eq. (21) "
+              "(DualSPHysics redumax); 0 turns damping off", lo=0.0, hi=1e4),
+        Param("ramp_periods", 2.0, "1", "the paddle motion is ramped in over this many "
+              "periods (references.piston.ramp); 0: no ramp", lo=0.0, hi=100.0),
+        Param("piston_enabled", True, "", "false keeps the piston still (still tank)",
+              kind="bool"),
+        Param("piston_height", 0.0, "m", "height of the piston and of the right wall; "
+              "0 takes depth + 2 wave_height", lo=0.0, hi=100.0),
+        Param("boundary_layers", 0, "1", "layers of boundary particles; 0 takes "
+              "ceil(2h/dp) + 1", kind="int", lo=0, hi=20),
+        Param("coefsound", 20.0, "1", "c0 = coefsound sqrt(g d) when the scheme's c0 is 0 "
+              "(DualSPHysics coefsound)", lo=0.0, hi=1e3, lo_open=True),
+        Param("rho0", 1000.0, "kg m-3", "reference density", lo=0.0, hi=1e5, lo_open=True),
+        Param("gravity", 9.81, "m s-2", "gravitational acceleration (downwards)",
+              lo=0.0, hi=100.0, lo_open=True),
+        Param("window_start", 5.0, "s", "start of the settled window of the error norms",
+              lo=0.0, hi=1e4),
+        Param("window_end", 15.0, "s", "end of the settled window of the error norms",
+              lo=0.0, hi=1e4, lo_open=True),
+    ))
+    # DualSPHysics's standard setup (SS): artificial viscosity, Fourtakas density diffusion
+    scheme_defaults = {"viscosity": "artificial", "ddt": "fourtakas"}
+    norms = ("probe_l1_u", "probe_l1_w")
+
+    def default_c0(self, p):
+        return p["coefsound"] * math.sqrt(p["gravity"] * p["depth"])
+
+    def default_dp(self, p):
+        return 0.04
+
+    def default_t_end(self, p):
+        return 15.0
+
+    def check_resolution(self, p, dp):
+        d, length = p["depth"], p["flume_length"]
+        if round(d / dp) < 4:
+            raise SpecError(f"'dp' = {dp:g} leaves fewer than 4 particle rows in depth = {d:g}")
+        if round(length / dp) < 8:
+            raise SpecError(f"'dp' = {dp:g} leaves fewer than 8 particle columns in "
+                            f"flume_length = {length:g}")
+        if not p["probe_x"] < length:
+            raise SpecError(f"parameter 'probe_x' = {p['probe_x']:g} must lie inside the "
+                            f"flume, below flume_length = {length:g}")
+        if not p["probe_z"] < d:
+            raise SpecError(f"parameter 'probe_z' = {p['probe_z']:g} must lie below the "
+                            f"still-water level, depth = {d:g}")
+        if not p["window_end"] > p["window_start"]:
+            raise SpecError(f"parameter 'window_end' = {p['window_end']:g} must exceed "
+                            f"window_start = {p['window_start']:g}")
+        if damping_length(p) >= length:
+            raise SpecError(f"the damping zone ({damping_length(p):g} m) must be shorter than "
+                            f"flume_length = {length:g}")
+        if piston_height(p) <= d:
+            raise SpecError(f"parameter 'piston_height' = {piston_height(p):g} must exceed "
+                            f"depth = {d:g}")
+
+    # -- particles ------------------------------------------------------------
+    def build(self, spec: RunSpec) -> Problem:
+        p, sp, dp = spec.case_params, spec.scheme_params, spec.dp
+        length, d, g, rho0 = p["flume_length"], p["depth"], p["gravity"], p["rho0"]
+        nx, nz = int(round(length / dp)), int(round(d / dp))
+        dx, dz = length / nx, d / nz
+        h = sp["coefh"] * math.sqrt(2.0) * dp
+        nl = int(p["boundary_layers"]) or int(math.ceil(2.0 * h / dp)) + 1
+        top = piston_height(p)
+        nzw = int(math.ceil(top / dz))
+
+        order = int(p["wave_order"])
+        omega = 2.0 * math.pi / p["period"]
+        k = wavenumber(p["period"], d, g)
+        a1, a2 = paddle_amplitudes(p["wave_height"], p["period"], d, order, g)
+        amps = (a1, a2) if p["piston_enabled"] else (0.0, 0.0)
+        travel = abs(amps[0]) + abs(amps[1])
+        motion = PistonMotion(amplitudes=amps, omega=omega, phase=0.0,
+                              ramp_time=p["ramp_periods"] * p["period"], face=0.0)
+
+        # fluid: nx columns x nz rows, filling [0, L] x [0, d] exactly
+        i, j = np.meshgrid(np.arange(nx), np.arange(nz), indexing="ij")
+        xf, zf = (i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dz
+        # bed: under the right wall and, to the left, under the piston's travel
+        left = nl + int(math.ceil(travel / dx)) + nl
+        i, j = np.meshgrid(np.arange(-left, nx + nl), np.arange(nl), indexing="ij")
+        xb, zb = (i.ravel() + 0.5) * dx, -(j.ravel() + 0.5) * dz
+        # piston and right wall: nl columns, up to the wall top
+        i, j = np.meshgrid(np.arange(nl), np.arange(nzw), indexing="ij")
+        xp, zp = -(i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dz
+        xw, zw = length + (i.ravel() + 0.5) * dx, (j.ravel() + 0.5) * dz
+
+        x = np.concatenate([xf, xb, xp, xw])
+        z = np.concatenate([zf, zb, zp, zw])
+        kind = np.concatenate([np.full(xf.size, FLUID), np.full(xb.size, WALL),
+                               np.full(xp.size, PISTON), np.full(xw.size, WALL)]).astype(np.int8)
+        normal = np.zeros((x.size, 2))
+        sl = np.cumsum([0, xf.size, xb.size, xp.size, xw.size])
+        normal[sl[1]:sl[2]] = (0.0, 1.0)
+        corner = np.arange(sl[1], sl[2])[xb > length]
+        normal[corner] = (-math.sqrt(0.5), math.sqrt(0.5))
+        normal[sl[2]:sl[3]] = (1.0, 0.0)
+        normal[sl[3]:sl[4]] = (-1.0, 0.0)
+
+        c0, gamma = sp["c0"], sp["gamma"]
+        b = c0 * c0 * rho0 / gamma
+        pres = rho0 * g * np.maximum(d - z, 0.0)   # boundary above the water: rho0
+        rho = rho0 * (1.0 + pres / b) ** (1.0 / gamma)
+        mass = rho * dx * dz
+
+        wl = 2.0 * math.pi / k
+        ld = damping_length(p)
+        damping = (DampingZone(x0=length - ld, x1=length, lam=p["damping_lambda"])
+                   if p["damping_lambda"] > 0.0 else None)
+        val = validity(p["wave_height"], wl, d)
+        domain = Domain(xmin=float(xb.min()) - dx, xmax=float(xw.max()) + dx,
+                        zmin=float(zb.min()) - dz, zmax=2.0 * top)
+        attrs = {
+            "depth_filled": nz * dz,
+            "fluid_rows": nz,
+            "fluid_columns": nx,
+            "dx_fluid": dx,
+            "dz_fluid": dz,
+            "boundary_layers_used": nl,
+            "piston_height_used": top,
+            "wavelength": wl,
+            "wavenumber": k,
+            "kd": k * d,
+            "stroke": float(stroke(p["wave_height"], k, d)),
+            "paddle_amplitude_1": amps[0],
+            "paddle_amplitude_2": amps[1],
+            "ramp_time": motion.ramp_time,
+            "damping_x0": length - ld if damping else math.nan,
+            "damping_x1": length if damping else math.nan,
+            "damping_form": "DualSPHysics: v *= max(0, 1 - dt lam ((x - x0)/(x1 - x0))^2)",
+            "ursell": val.ursell,
+            "ursell_limit": val.limit,
+            "stokes_valid": int(val.valid),
+            "stokes_validity": val.message,
+            "probe_x": p["probe_x"],
+            "probe_z": p["probe_z"],
+            "z_convention": Z_CONVENTION,
+            "velocity_compared": VELOCITY_COMPARED,
+        }
+        return Problem(
+            spec=spec, x=x, z=z, u=np.zeros(x.size), w=np.zeros(x.size), rho=rho, mass=mass,
+            kind=kind, domain=domain, dp=dp, h=h, rho0=rho0, c0=c0,
+            gravity=(0.0, -g), free_surface=True, still_level=d, piston=motion,
+            damping=damping, probes=np.array([[p["probe_x"], p["probe_z"]]]),
+            eta_probes=np.array([p["probe_x"]]), probe_interval=spec.probe_interval,
+            normal=normal, attrs=attrs,
+        )
+
+    # -- probes -----------------------------------------------------------------
+    def reference_probes(self, spec, problem, t):
+        p = spec.case_params
+        t = np.asarray(t, float)
+        nprobe = problem.probes.shape[0]
+        shape = (t.size, nprobe)
+        if not p["piston_enabled"]:
+            zero = np.zeros(shape)
+            return {"u_ref": zero, "w_ref": zero.copy(), "eta_ref": zero.copy()}
+        wv = wave(p)
+        px, pz = problem.probes[:, 0], problem.probes[:, 1]
+        u, w = wv.velocity(px[None, :], pz[None, :] - p["depth"], t[:, None])
+        eta = wv.eta(px[None, :], t[:, None])
+        return {"u_ref": np.broadcast_to(u, shape).copy(),
+                "w_ref": np.broadcast_to(w, shape).copy(),
+                "eta_ref": np.broadcast_to(eta, shape).copy()}
+
+    def probe_dataset(self, spec: RunSpec, problem: Problem, ds: xr.Dataset) -> xr.Dataset:
+        """The ``probes`` group: simulated u, w, eta and their Stokes references on
+        (time, probe)."""
+        t = ds["time"].values
+        dims = ("time", "probe")
+        out = xr.Dataset(coords={
+            "time": t,
+            "probe": np.arange(problem.probes.shape[0]),
+            "probe_x": (("probe",), problem.probes[:, 0],
+                        {"units": "m", "long_name": "probe distance from the piston at rest"}),
+            "probe_z": (("probe",), problem.probes[:, 1],
+                        {"units": "m", "long_name": "probe height above the bed"}),
+        })
+        for name in ("u", "w", "eta"):
+            if f"probe_{name}" in ds:
+                out[name] = (dims, ds[f"probe_{name}"].values)
+        if "probe_flag" in ds:
+            out["flag"] = (dims, ds["probe_flag"].values.astype(np.int8), {
+                "long_name": "probe quality flag",
+                "flag_masks": [FLAG_VELOCITY_THIN, FLAG_ETA_NONE],
+                "flag_meanings": "velocity_support_too_thin no_free_surface_found",
+            })
+        for name, v in self.reference_probes(spec, problem, t).items():
+            out[name] = (dims, v)
+        out.attrs.update(z_convention=Z_CONVENTION, velocity_compared=VELOCITY_COMPARED,
+                         reference="second-order Stokes theory, theta = k x - omega t "
+                                   f"(order {int(spec.case_params['wave_order'])})",
+                         window_start=spec.case_params["window_start"],
+                         window_end=spec.case_params["window_end"])
+        return out
+
+    def probe_norms(self, spec: RunSpec, probes: xr.Dataset) -> dict[str, float]:
+        """L1 (eq. (22)), amplitude ratio and phase lag of u, w and eta at the first probe,
+        over the settled window."""
+        p = spec.case_params
+        t = probes["time"].values
+        sel = (t >= p["window_start"] - 1e-9) & (t <= p["window_end"] + 1e-9)
+        out: dict[str, float] = {"probe_window_samples": int(np.count_nonzero(sel))}
+        for name in ("u", "w", "eta"):
+            if name not in probes:
+                continue
+            num = probes[name].values[sel, 0]
+            ref = probes[f"{name}_ref"].values[sel, 0]
+            try:
+                out[f"probe_l1_{name}"] = metrics.l1_relative(ref, num)
+            except ValueError:
+                out[f"probe_l1_{name}"] = math.nan
+            try:
+                ap = metrics.amplitude_phase(t[sel], num, ref, p["period"])
+                ratio, lag, mean = ap.amplitude_ratio, ap.phase_lag, ap.mean_signal
+            except ValueError:
+                ratio = lag = mean = math.nan
+            out[f"amplitude_ratio_{name}"] = ratio
+            out[f"phase_lag_{name}"] = lag
+            out[f"probe_mean_{name}"] = mean
+        return out
