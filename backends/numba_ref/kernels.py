@@ -39,7 +39,7 @@ def kernel_w(kernel: int, r: float, h: float) -> float:
 
 @njit(cache=True, inline="always")
 def kernel_f(kernel: int, r: float, h: float) -> float:
-    """(1/r) dW/dr; finite at r = 0 for both kernels (0 there for the cubic)."""
+    """(1/r) dW/dr; finite as r -> 0 for both kernels (-5 a_D/h^2 and -3 sigma/h^2)."""
     q = r / h
     if q >= 2.0:
         return 0.0
@@ -50,7 +50,5 @@ def kernel_f(kernel: int, r: float, h: float) -> float:
     s = 10.0 / (7.0 * math.pi * h * h)
     if q < 1.0:
         return s * (-3.0 + 2.25 * q) / (h * h)
-    if q <= 0.0:
-        return 0.0
     t = 2.0 - q
     return -0.75 * s * t * t / (h * h * q)
