@@ -7,7 +7,7 @@ try:
 except PackageNotFoundError:  # pragma: no cover
     __version__ = "0+unknown"
 
-from .api import run, verify  # noqa: E402
+from .api import compare, run, verify  # noqa: E402
 from .errors import HarnessError  # noqa: E402
 
-__all__ = ["run", "verify", "HarnessError", "__version__"]
+__all__ = ["run", "verify", "compare", "HarnessError", "__version__"]

@@ -4,6 +4,13 @@
 >>> tree = harness.run("taylor_green", scheme="corrected", nx=32, t_end=0.5)
 >>> study = harness.verify("taylor_green", scheme="standard", nx=[16, 32, 64], t_end=0.5)
 >>> float(study["order"].sel(metric="l1_speed"))
+>>> cmp = harness.compare("taylor_green", "SS,case4", nx=[16, 32, 64], t_end=0.5, out="cmp")
+>>> cmp.dataset["l1_u"].sel(variant="case4")
+
+Many runs go through an executor (:mod:`harness.executor`): pass
+``executor=harness.executor.ProcessPoolExecutor(2)`` (or ``DaskExecutor("local")``)
+to ``verify`` / ``compare``; finished runs under ``out`` are loaded, not rerun
+(``cache=False`` reruns them).
 """
 
 from __future__ import annotations
@@ -56,19 +63,33 @@ def verify(case: str, scheme: str | None = None, *, backend: str = "numba",
            nx: Sequence[int] | None = None, dp: Sequence[float] | None = None,
            t_end: float | None = None, variant: str | None = None,
            params: dict[str, Any] | None = None, out: str | Path | None = None,
-           seed: int = 0) -> xr.Dataset:
+           seed: int = 0, executor=None, cache: bool = True) -> xr.Dataset:
     """Run a convergence study and return the study Dataset (norms per ``dp``, fitted
-    orders per ``metric``). Writes the run and study files under ``out``."""
+    orders per ``metric``). Writes the run and study files under ``out``; runs already
+    finished there (same spec, backend and versions) are loaded, not rerun."""
     return verify_result(case, scheme, backend=backend, nx=nx, dp=dp, t_end=t_end,
-                         variant=variant, params=params, out=out, seed=seed).dataset
+                         variant=variant, params=params, out=out, seed=seed,
+                         executor=executor, cache=cache).dataset
 
 
 def verify_result(case, scheme=None, *, backend="numba", nx=None, dp=None, t_end=None,
                   variant=None, params=None, out=None, seed=0, progress_factory=None,
-                  on_run=None) -> StudyResult:
+                  on_run=None, executor=None, cache: bool = True,
+                  source: str = "") -> StudyResult:
     specs = _specs(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
     if len(specs) < 2:
         raise SpecError("a convergence study needs at least two resolutions")
     norms = get_case(case).norms
     return run_study(specs, backend, norms, out, on_run=on_run,
-                     progress_factory=progress_factory)
+                     progress_factory=progress_factory, executor=executor, cache=cache,
+                     source=source)
+
+
+def compare(case: str, variants: str | Sequence[str] = "table3", **kwargs):
+    """Compare scheme variants (``"table3"``, ``"SS,case4"``, ...) at several resolutions;
+    see :func:`harness.comparison.compare`. Returns a
+    :class:`~harness.comparison.CompareResult` (``.dataset``, ``.markdown``, ``.csv``,
+    ``.figures``)."""
+    from .comparison import compare as _compare
+
+    return _compare(case, variants, **kwargs)

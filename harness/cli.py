@@ -1,8 +1,9 @@
-"""Command line: ``sph-harness backends | params | run | verify``.
+"""Command line: ``sph-harness backends | params | run | verify | compare | nightly``.
 
-Options are defined once (:func:`_common`) and shared by the subcommands. Exit
-status: 0 success, 1 a run diverged or failed (recorded in its file), 2 bad input
-(one line on stderr, no traceback).
+Options are defined once (:func:`_common`, :func:`_executor_options`) and shared by
+the subcommands. Exit status: 0 success, 1 a run diverged or failed (recorded in its
+file) or, for ``nightly``, a regression, 2 bad input (one line on stderr, no
+traceback).
 """
 
 from __future__ import annotations
@@ -34,13 +35,59 @@ def _assignment(text: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
-def _common(multi: bool) -> argparse.ArgumentParser:
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def _executor_options() -> argparse.ArgumentParser:
+    """How many runs are executed: --jobs, --dask, --no-cache (shared by the sweeps)."""
+    p = _OneLineParser(add_help=False)
+    g = p.add_argument_group("execution")
+    g.add_argument("--jobs", "-j", type=_positive_int, default=None, metavar="N",
+                   help="run N runs at once in a local process pool (default: one at a time)")
+    g.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on a Dask cluster: a scheduler address (tcp://host:8786) or "
+                        "'local' (needs sph-harness[dask])")
+    g.add_argument("--no-cache", dest="cache", action="store_false",
+                   help="rerun every run even when a finished one is stored under --out")
+    return p
+
+
+def _executor(args):
+    from .executor import make_executor
+
+    return make_executor(jobs=args.jobs, dask=args.dask)
+
+
+def _on_run_printer(args, stream):
+    """A one-line note per finished run (pool and Dask runs have no progress bar)."""
+    if args.quiet:
+        return None
+
+    def note(res):
+        how = "cached" if res.cached else res.status
+        label = res.spec.variant or res.spec.scheme
+        print(f"  {label} dp={res.spec.dp:g}: {how}"
+              f"{(' (' + res.reason + ')') if res.reason and res.status != 'ok' else ''}",
+              file=stream, flush=True)
+    return note
+
+
+def _common(multi: bool, single_variant: bool = True) -> argparse.ArgumentParser:
     p = _OneLineParser(add_help=False)
     p.add_argument("case", help="verification case (see `sph-harness params CASE`)")
     p.add_argument("--backend", default="numba", help="solver backend (default: numba)")
-    p.add_argument("--scheme", default=None, choices=("standard", "corrected"),
-                   help="scheme variant (default: standard, or the variant's scheme)")
-    p.add_argument("--variant", default=None, help="named parameter preset (e.g. case4, SS)")
+    if single_variant:
+        p.add_argument("--scheme", default=None, choices=("standard", "corrected"),
+                       help="scheme variant (default: standard, or the variant's scheme)")
+        p.add_argument("--variant", default=None,
+                       help="named parameter preset (e.g. case4, SS)")
     if multi:
         p.add_argument("--nx", type=_list(int), help="particles per side, comma-separated")
         p.add_argument("--dp", type=_list(float), help="particle spacings, comma-separated")
@@ -200,10 +247,17 @@ def cmd_verify(args) -> int:
 
     norms = _norm_labels(args.case)
     out = sys.stderr if args.json else sys.stdout
-    res = verify_result(args.case, args.scheme, backend=args.backend, nx=args.nx, dp=args.dp,
-                        t_end=args.t_end, variant=args.variant, params=dict(args.params),
-                        out=args.out, seed=args.seed,
-                        progress_factory=_progress_factory(args))
+    executor = _executor(args)
+    try:
+        res = verify_result(args.case, args.scheme, backend=args.backend, nx=args.nx,
+                            dp=args.dp, t_end=args.t_end, variant=args.variant,
+                            params=dict(args.params), out=args.out, seed=args.seed,
+                            progress_factory=_progress_factory(args), executor=executor,
+                            cache=args.cache,
+                            on_run=None if args.jobs is None and args.dask is None
+                            else _on_run_printer(args, sys.stderr))
+    finally:
+        executor.close()
     ds = res.dataset
     header = [c[0] for c in TABLE_COLS] + [f"L1 {n}" if n.startswith("l1") else n
                                            for n in norms] + ["status"]
@@ -233,10 +287,95 @@ def cmd_verify(args) -> int:
         print(json.dumps({
             "study_file": str(res.path),
             "runs": [_summary(r.norms, dp=r.spec.dp, status=r.status, run_file=str(r.path),
-                              throughput=r.attrs.get("throughput")) for r in res.runs],
+                              throughput=r.attrs.get("throughput"), cached=r.cached)
+                     for r in res.runs],
             "orders": {n: clean(o) for n, o in orders.items()},
         }))
     return 1 if bad else 0
+
+
+def cmd_compare(args) -> int:
+    from .comparison import compare
+
+    if not args.nx and not args.dp:
+        raise SpecError("give the resolutions with --dp (or --nx), comma-separated")
+    out = sys.stderr if args.json else sys.stdout
+    executor = _executor(args)
+    try:
+        res = compare(args.case, args.variants, dp=args.dp, nx=args.nx, backend=args.backend,
+                      t_end=args.t_end, params=dict(args.params), out=args.out,
+                      seed=args.seed, executor=executor, cache=args.cache,
+                      progress_factory=_progress_factory(args) if args.jobs is None
+                      and args.dask is None else None,
+                      on_run=_on_run_printer(args, sys.stderr),
+                      plots=not args.no_plots)
+    finally:
+        executor.close()
+    print(res.table, file=out)
+    print(f"comparison file: {res.path}", file=out)
+    print(f"table: {res.markdown}  {res.csv}", file=out)
+    for f in res.figures:
+        print(f"figure: {f}", file=out)
+    bad = [r for r in res.runs if r.status != "ok"]
+    for r in bad:
+        print(f"run {r.spec.variant or r.spec.scheme} dp={r.spec.dp:g} {r.status}: {r.reason}",
+              file=sys.stderr)
+    if args.json:
+        ds = res.dataset
+        print(json.dumps({
+            "comparison_file": str(res.path), "markdown": str(res.markdown),
+            "csv": str(res.csv), "figures": [str(f) for f in res.figures],
+            "variants": [str(v) for v in ds["variant"].values],
+            "dp": [float(d) for d in ds["dp"].values],
+            "runs": [_summary(r.norms, variant=r.spec.variant or r.spec.scheme, dp=r.spec.dp,
+                              status=r.status, run_file=str(r.path), cached=r.cached)
+                     for r in res.runs],
+        }))
+    return 1 if bad else 0
+
+
+def cmd_nightly(args) -> int:
+    from .nightly import load_suite, print_night, run_nightly
+
+    suite = load_suite(args.suite)  # bad input: exit 2 before any work
+    out = sys.stderr if args.json else sys.stdout
+    executor = _executor(args)
+    try:
+        night = run_nightly(suite, args.out, baseline_dir=args.baseline, accept=args.accept,
+                            executor=executor, cache=args.cache, report=not args.no_report,
+                            on_run=_on_run_printer(args, sys.stderr))
+    finally:
+        executor.close()
+    print_night(night, out)
+    if night.failures:
+        names = ", ".join(m.id for m in night.failures)
+        print(f"sph-harness nightly: regression in {len(night.failures)} metric(s): {names}",
+              file=sys.stderr)
+    if night.report_error:
+        print(f"sph-harness nightly: the report failed: {night.report_error}", file=sys.stderr)
+    if args.json:
+        print(json.dumps({
+            "night_id": night.night_id, "ok": night.ok,
+            "failures": [m.id for m in night.failures],
+            "history_file": str(night.history_file), "report_error": night.report_error,
+            "metrics": [{"metric": m.id, "value": None if not math.isfinite(m.value)
+                         else m.value, "threshold": m.threshold_text,
+                         "baseline": m.baseline, "verdict": m.verdict, "note": m.note}
+                        for m in night.metrics],
+        }))
+    return 0 if night.ok else 1
+
+
+def cmd_report(args) -> int:
+    from .report import build_report
+
+    res = build_report(args.paths, args.out, extra_json=args.benchmark_json or (),
+                       history=args.history, title=args.title)
+    for note in res.notes:
+        print(f"sph-harness report: note: {note}", file=sys.stderr)
+    print(res.html)
+    print(res.markdown)
+    return 0
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -260,9 +399,44 @@ def build_parser() -> argparse.ArgumentParser:
     pp.set_defaults(func=cmd_params)
     r = sub.add_parser("run", parents=[_common(False)], help="run one simulation")
     r.set_defaults(func=cmd_run)
-    v = sub.add_parser("verify", parents=[_common(True)],
+    v = sub.add_parser("verify", parents=[_common(True), _executor_options()],
                        help="convergence study over several resolutions")
     v.set_defaults(func=cmd_verify)
+    c = sub.add_parser("compare", parents=[_common(True, single_variant=False),
+                                           _executor_options()],
+                       help="scheme-variant comparison (e.g. the paper's Table 3)")
+    c.add_argument("--variants", default="table3", metavar="NAMES|table3",
+                   help="comma-separated presets (case1..case11, SS, SSnew) or scheme names "
+                        "(standard, corrected), or 'table3' (default)")
+    c.add_argument("--no-plots", action="store_true", help="write no PNG figures")
+    c.set_defaults(func=cmd_compare)
+    n = sub.add_parser("nightly", parents=[_executor_options()],
+                       help="run a verification suite against thresholds and a baseline")
+    n.add_argument("--suite", type=Path, required=True, metavar="FILE.toml",
+                   help="suite file (see reports/suites/)")
+    n.add_argument("--out", type=Path, default=Path("reports") / "nightly",
+                   help="output folder: runs, report, history (default: reports/nightly)")
+    n.add_argument("--baseline", type=Path, default=None, metavar="DIR",
+                   help="baseline folder (default: <out>/baseline)")
+    n.add_argument("--accept", action="store_true",
+                   help="make this night the new baseline")
+    n.add_argument("--no-report", action="store_true", help="skip the HTML/Markdown report")
+    n.add_argument("--json", action="store_true", help="print one JSON summary on stdout")
+    n.add_argument("--quiet", action="store_true", help="no per-run notes")
+    n.set_defaults(func=cmd_nightly)
+    rp = sub.add_parser("report", help="one self-contained HTML page and a Markdown summary "
+                                       "from run, study, comparison and perf files")
+    rp.add_argument("paths", nargs="+", type=Path, metavar="PATH",
+                    help="result files, or folders (every *.nc under them)")
+    rp.add_argument("--out", type=Path, required=True, metavar="DIR",
+                    help="output folder: index.html, summary.md, figures/")
+    rp.add_argument("--benchmark-json", type=Path, action="append", default=[], metavar="FILE",
+                    help="include a saved pytest-benchmark JSON (--benchmark-json or "
+                         "--benchmark-autosave output; repeatable; a folder: every *.json)")
+    rp.add_argument("--history", type=Path, default=None, metavar="CSV",
+                    help="nightly history (columns night, metric, value[, threshold, verdict])")
+    rp.add_argument("--title", default=None, help="page title")
+    rp.set_defaults(func=cmd_report)
     return parser
 
 

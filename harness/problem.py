@@ -6,6 +6,7 @@ array is float64 (or int8 for ``kind``) and has one entry per particle.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -51,17 +52,57 @@ class PistonMotion:
     phase: float = 0.0
     ramp_time: float = 0.0
 
+    def _parts(self, t: float) -> tuple[float, float, float]:
+        """Unramped S(t) and its first two time derivatives."""
+        psi = self.omega * t + self.phase
+        s0 = s1 = s2 = 0.0
+        for k, a in enumerate(self.amplitudes, start=1):
+            s0 += a * math.sin(k * psi)
+            s1 += a * k * self.omega * math.cos(k * psi)
+            s2 -= a * (k * self.omega) ** 2 * math.sin(k * psi)
+        return s0, s1, s2
+
+    def _ramp(self, t: float) -> tuple[float, float, float]:
+        """F, F', F'' of the ramp (references.piston.ramp and its derivatives)."""
+        from references.piston import ramp, ramp_derivative, ramp_second_derivative
+
+        return (float(ramp(t, self.ramp_time)), float(ramp_derivative(t, self.ramp_time)),
+                float(ramp_second_derivative(t, self.ramp_time)))
+
+    def state(self, t: float) -> tuple[float, float, float]:
+        """(X, X', X'') at time t: displacement, velocity and acceleration of the piston."""
+        s0, s1, s2 = self._parts(float(t))
+        f0, f1, f2 = self._ramp(float(t))
+        return f0 * s0, f1 * s0 + f0 * s1, f2 * s0 + 2.0 * f1 * s1 + f0 * s2
+
+    def position(self, t: float) -> float:
+        return self.state(t)[0]
+
+    def velocity(self, t: float) -> float:
+        return self.state(t)[1]
+
+    def acceleration(self, t: float) -> float:
+        return self.state(t)[2]
+
 
 @dataclass(frozen=True)
 class DampingZone:
     """Velocity damping at the far end (paper eqs. (20)-(21), DualSPHysics form).
 
     v <- v * max(0, 1 - dt * lam * s^2), s = clamp((x - x0)/(x1 - x0), 0, 1).
+    The paper prints the numerator as x - x1, which damps most at the zone's start
+    and not at all at the wall; DualSPHysics (JDsDamping) uses x - x0, strongest at
+    the far wall, as here (REFERENCES.md, "Damping zone").
     """
 
     x0: float
     x1: float
     lam: float
+
+    def factor(self, x, dt: float):
+        """The multiplier max(0, 1 - dt lam s^2) of the velocity at positions x."""
+        s = np.clip((np.asarray(x, float) - self.x0) / (self.x1 - self.x0), 0.0, 1.0)
+        return np.maximum(0.0, 1.0 - dt * self.lam * s * s)
 
 
 @dataclass
@@ -90,6 +131,11 @@ class Problem:
     probes: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     eta_probes: np.ndarray = field(default_factory=lambda: np.zeros(0))
     probe_interval: float = 0.0
+    #: unit normal of each boundary particle, pointing into the fluid,
+    #: shape (n, 2), zero for fluid particles (used by the corrected scheme's eq. (18))
+    normal: np.ndarray | None = None
+    #: case facts recorded in the run file's attributes (depth filled, spacings, ...)
+    attrs: dict = field(default_factory=dict)
     #: optional hook the backend calls as progress(t, steps) after each step
     progress: Callable[[float, int], None] | None = None
 

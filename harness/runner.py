@@ -60,6 +60,8 @@ class RunResult:
     status: str
     reason: str
     norms: dict[str, float] = field(default_factory=dict)
+    #: True when the result was loaded from the run cache instead of being run
+    cached: bool = False
 
     @property
     def attrs(self) -> dict:
@@ -204,6 +206,7 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
         "spec_json": spec.to_json(),
         **{f"case_{k}": v for k, v in spec.case_params.items()},
         **{f"scheme_{k}": v for k, v in spec.scheme_params.items()},
+        **problem.attrs,
         **{k: v for k, v in ds.attrs.items() if k not in ("status", "reason", "steps")},
         **prov.as_attrs(),
     }

@@ -48,6 +48,10 @@ _COMMON = (
     Param("shifting", 0.0, "1",
           "particle shifting coefficient A (DualSPHysics sign: negative moves particles "
           "down concentration gradients); 0 turns shifting off", lo=-100.0, hi=0.0),
+    Param("shift_velocity", False, "",
+          "after shifting a particle by dr, carry its velocity to the new position, "
+          "v += (dr . grad) v with the corrected gradient (a first-order ALE correction; "
+          "DualSPHysics does not)", kind="bool"),
     Param("background_pressure", 0.0, "Pa", "constant added to the equation of state",
           lo=0.0, hi=1e9),
     Param("max_density_ratio", 0.5, "1",
@@ -55,12 +59,28 @@ _COMMON = (
           lo_open=True),
 )
 
+# Eq. (19)'s free-surface criteria, all four required at once. Readings (checked on
+# a still lattice with walls at coefh 0.85, 0.866 and 1.2, and on lattices perturbed by
+# up to 0.2 dp; see backends/numba_ref/boundaries.py and tests/test_wavemaker.py):
+# "det(B_i) <= 0.65" is read as det of the moment matrix A_i = B_i^-1 (det(B_i) itself
+# is >= 1 at a free surface, so the printed form never holds): top row 0.25-0.54,
+# interior >= 0.66. "|sum_j grad W_ij e_ij| > 0.13" as h |sum_j V_j grad_i W_ij|: top row
+# >= 0.36, second row and interior <= 0.01 on the still lattice. "|B_i| > 2" as the
+# Frobenius norm: top row 2.0-3.0, interior 1.34-1.79. These three work with the
+# paper's numbers. "sum_j W_ij < 0.18 / omega_i" does not: omega_i sum_j W_ij (the
+# Shepard sum, self term included) is 0.83-0.87 on the top row of a still lattice at
+# coefh 0.85 (0.44 without the self term) and ~1.02 inside, so 0.18 flags only nearly
+# isolated particles and, ANDed with the rest, no free surface at all. Its default
+# here is 0.95 (top row flagged 100 % on the still lattice, 96 % at 0.2 dp disorder;
+# no interior particle flagged); the paper's 0.18 remains available with --set.
 _CORRECTED = (
-    Param("fs_det_b", 0.65, "1", "eq. (19): free surface where det(B_i) <= this "
-          "(DualSPHysics-style: det of the unrenormalised moment matrix)", lo=0.0, hi=2.0),
-    Param("fs_kernel_sum", 0.18, "1", "eq. (19): free surface where sum_j W_ij < this / omega_i",
+    Param("fs_det_b", 0.65, "1", "eq. (19): free surface where det(A_i) <= this, "
+          "A_i = B_i^-1 the moment matrix of eq. (4) (paper: det(B_i) <= 0.65)",
+          lo=0.0, hi=2.0),
+    Param("fs_kernel_sum", 0.95, "1", "eq. (19): free surface where omega_i sum_j W_ij "
+          "(self term included) < this (paper: 0.18, which flags no free surface)",
           lo=0.0, hi=10.0),
-    Param("fs_grad_sum", 0.13, "1", "eq. (19): free surface where |sum_j grad W_ij e_ij| * h > "
+    Param("fs_grad_sum", 0.13, "1", "eq. (19): free surface where h |sum_j V_j grad_i W_ij| > "
           "this (made dimensionless with h)", lo=0.0, hi=10.0),
     Param("fs_norm_b", 2.0, "1", "eq. (19): free surface where the Frobenius norm |B_i| > this",
           lo=0.0, hi=100.0),
@@ -91,7 +111,8 @@ SCHEMES: dict[str, SchemeDef] = {
         # (section 3); without shifting the non-conservative corrected operator lets
         # the particles cluster within a few tenths of a second (det B^-1 -> 0)
         table(tuple(replace(p, default={"coefh": 0.85, "shifting": -20.0,
-                                                       "laminar_form": "consistent"}.get(p.name, p.default))
+                                                       "laminar_form": "consistent",
+                                                       "shift_velocity": True}.get(p.name, p.default))
                     for p in _COMMON) + _CORRECTED),
     ),
 }

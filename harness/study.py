@@ -21,7 +21,7 @@ import xarray as xr
 
 from . import metrics, storage
 from .provenance import collect
-from .runner import RunResult, VARIABLE_META, run_spec
+from .runner import RunResult, VARIABLE_META, run_spec  # noqa: F401 (kept for importers)
 from .spec import RunSpec
 
 RUN_FIELDS = ("nx", "n_particles", "steps", "wall_time", "throughput")
@@ -127,21 +127,26 @@ def study_path(out_dir, spec: RunSpec, backend: str, hashes: Sequence[str]) -> P
 
 def run_study(specs: Sequence[RunSpec], backend: str, norm_names: Sequence[str],
               out_dir=None, on_run: Callable[[RunResult], None] | None = None,
-              progress_factory=None) -> StudyResult:
-    runs = []
-    for spec in specs:
-        progress = progress_factory(spec) if progress_factory else None
-        try:
-            res = run_spec(spec, backend, out_dir, progress=progress)
-        finally:
-            if progress is not None and hasattr(progress, "close"):
-                progress.close()
-        runs.append(res)
-        if on_run:
-            on_run(res)
+              progress_factory=None, *, executor=None, cache: bool = True,
+              source: str = "") -> StudyResult:
+    """Run (or load from the cache under ``out_dir``) every spec on ``backend`` through
+    the executor (:mod:`harness.executor`; in-process by default), then fit the orders
+    and write the study file under ``out_dir``."""
+    from .executor import run_many
+
+    runs = run_many([(s, backend) for s in specs], out_dir, executor=executor, cache=cache,
+                    source=source, progress_factory=progress_factory, on_run=on_run)
+    return study_from_runs(runs, norm_names, out_dir)
+
+
+def study_from_runs(runs: Sequence[RunResult], norm_names: Sequence[str],
+                    out_dir=None) -> StudyResult:
+    """The study of finished runs of one spec at several resolutions (and its file)."""
     ds = study_dataset(runs, norm_names)
     path = None
     if out_dir is not None:
-        path = study_path(out_dir, specs[0], backend, [s.content_hash() for s in specs])
+        first = runs[0]
+        path = study_path(out_dir, first.spec, first.backend,
+                          [r.spec.content_hash() for r in runs])
         storage.write_study(ds, path)
-    return StudyResult(ds, path, runs)
+    return StudyResult(ds, path, list(runs))

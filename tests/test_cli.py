@@ -43,7 +43,7 @@ def test_backends_lists_numba_with_its_capabilities(capsys):
     text = "\n".join(lines)
     assert "cases: taylor_green" in text
     assert "schemes: corrected, standard" in text
-    assert "boundaries: periodic" in text
+    assert "boundaries: dynamic, free_surface, periodic, piston" in text
     assert "precisions: float64" in text
     assert "devices: cpu" in text
     rc, out, _ = _run(capsys, "backends", "--json")
@@ -51,7 +51,7 @@ def test_backends_lists_numba_with_its_capabilities(capsys):
     (numba,) = [b for b in json.loads(out) if b["name"] == "numba"]
     assert numba["available"] is True
     assert numba["capabilities"]["schemes"] == ["corrected", "standard"]
-    assert numba["capabilities"]["cases"] == ["taylor_green"]
+    assert numba["capabilities"]["cases"] == ["taylor_green", "wavemaker"]
 
 
 LISTED = ("re", "velocity", "length", "perturbation", "alpha", "ddt", "ddt_coefficient",
@@ -79,7 +79,7 @@ def test_params_lists_every_parameter_with_its_default(capsys):
     assert rows["c0"]["default"] == "case default"
     # a default the case overrides shows both (the declaration and the case's choice)
     assert rows["alpha"]["default"] == f"{std['alpha'].default} (taylor_green: 0.0)"
-    assert rows["ddt"]["default"] == "fourtakas (taylor_green: none)"
+    assert rows["viscosity"]["default"] == "artificial (taylor_green: laminar)"
     assert rows["ddt_coefficient"]["default"] == "0.1"
     assert rows["coefh"]["range"] == "[0.5, 2]"
 
@@ -199,7 +199,7 @@ def test_verify_text_output_has_a_table_and_orders(capsys, tmp_path):
 def test_diverging_run_exits_1_and_records_it(capsys, tmp_path):
     rc, out, err = _run(capsys, "run", "taylor_green", "--nx", "16", "--t-end", "0.01",
                         "--set", "velocity=100", "--set", "c0=1000", "--set", "cfl=1",
-                        "--out", str(tmp_path), "--json", "--quiet")
+                        "--set", "ddt=none", "--out", str(tmp_path), "--json", "--quiet")
     assert rc == 1
     summary = json.loads(out)
     assert summary["status"] == "diverged"

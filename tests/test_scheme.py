@@ -106,7 +106,9 @@ def test_run_file_holds_every_particle_in_every_snapshot(tmp_path):
 
 @pytest.mark.parametrize("scheme", ["standard", "corrected"])
 def test_density_rate_of_the_divergence_free_field_vanishes_on_a_lattice(scheme):
-    sim = _sim(scheme, nx=32)
+    # the continuity operator alone: density diffusion (on by default) acts on the
+    # initial non-uniform density and is tested separately
+    sim = _sim(scheme, nx=32, ddt="none")
     sim.evaluate(sim.x, sim.z, sim.u, sim.w, sim.rho)
     # the discrete divergence of the Taylor-Green field cancels exactly by the lattice's
     # x <-> z symmetry; what remains is round-off: ~30 terms of size <= rho U / h, each
@@ -121,7 +123,7 @@ def test_density_rate_of_a_compressive_field(scheme):
     # divergence of a Fourier mode is the mode times a constant multiplier m(k h).
     mult = {}
     for nx in (32, 64):
-        sim = _sim(scheme, nx=nx)
+        sim = _sim(scheme, nx=nx, ddt="none")
         k = 2 * math.pi
         u = np.sin(k * sim.x)
         sim.evaluate(sim.x, sim.z, u, np.zeros_like(u), sim.rho)
@@ -187,7 +189,7 @@ def test_standard_acceleration_stalls_at_the_lattice_aliasing_error():
 
 # Mach 0.1 (U = 100, c0 = 1000) but the Courant number at 1: the symplectic scheme is
 # unstable for the acoustic waves and the density blows up within a few hundred steps
-UNSTABLE = {"velocity": 100.0, "c0": 1000.0, "cfl": 1.0}
+UNSTABLE = {"velocity": 100.0, "c0": 1000.0, "cfl": 1.0, "ddt": "none"}
 
 
 @pytest.mark.parametrize("scheme", ["standard", "corrected"])

@@ -11,6 +11,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 import xarray as xr
 
+from harness.errors import CapabilityError
 from harness.registry import Backend, Capabilities
 
 try:
@@ -24,12 +25,21 @@ class NumbaBackend(Backend):
     version = _VERSION
     description = "reference: numba-compiled, float64, single thread, cell-linked lists"
     capabilities = Capabilities(
-        cases=frozenset({"taylor_green"}),
+        cases=frozenset({"taylor_green", "wavemaker"}),
         schemes=frozenset({"standard", "corrected"}),
-        boundaries=frozenset({"periodic"}),
+        boundaries=frozenset({"periodic", "dynamic", "piston", "free_surface"}),
         precisions=frozenset({"float64"}),
         devices=frozenset({"cpu"}),
     )
+
+    def check(self, spec) -> None:
+        super().check(spec)
+        if (spec.case == "wavemaker" and spec.scheme == "standard"
+                and spec.scheme_params.get("shifting", 0.0) != 0.0):
+            raise CapabilityError(
+                "backend 'numba' does not shift particles near a free surface with the "
+                "standard scheme (it has no free-surface detection; the corrected scheme's "
+                "eq. (19) provides one): set shifting=0 or use --scheme corrected")
 
     def run(self, problem) -> xr.Dataset:
         from .solver import simulate

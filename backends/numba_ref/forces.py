@@ -28,7 +28,8 @@ One gather loop over each particle's neighbours computes, for particle i:
 corrected scheme can fall back to eqs. (9) and (11) on free-surface particles
 (the paper's Table 2, step 7) and the standard scheme is simply corr = 0.
 Only particles with ``moves[i]`` get an acceleration; boundary particles get a
-density rate (DualSPHysics's dynamic boundary condition).
+density rate from their fluid neighbours only (DualSPHysics's dynamic boundary
+condition).
 """
 
 from __future__ import annotations
@@ -68,6 +69,10 @@ def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bm
         for k in range(count[i]):
             j = nbr[i, k]
             if not include[j]:
+                continue
+            if not fluid_i and kind[j] != 0:
+                # a boundary particle's density rate sums over fluid neighbours only
+                # (DualSPHysics's dynamic boundary condition)
                 continue
             dx = dxs[i, k]
             dz = dzs[i, k]
@@ -119,7 +124,9 @@ def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bm
             # laminar viscosity (Lo and Shao)
             if visc == VISC_LAMINAR or visc == VISC_BOTH:
                 if lap_form == 1:
-                    lam = 2.0 * nu * lap_norm[i] * vol_j * (-f * r2) / (r2 + eta2)
+                    lam = (2.0 * nu * vol_j * (-f) / (r2 + eta2)
+                           * (lap_norm[i, 0] * dx * dx + 2.0 * lap_norm[i, 1] * dx * dz
+                              + lap_norm[i, 2] * dz * dz))
                     # v_j - v_i - (r_ji . grad) v_i, r_ji = -(dx, dz)
                     acx += lam * (-vx + dx * dudx[i] + dz * dudz[i])
                     acz += lam * (-vz + dx * dwdx[i] + dz * dwdz[i])

@@ -66,15 +66,21 @@ def time_step(cfl: float, h: float, c0: float, a_max: float, mu_max: float, nu: 
 
 
 @njit(cache=True)
-def shift(dt, h, coef, u, w, cgx, cgz, moves, x, z):
+def shift(dt, h, coef, u, w, cgx, cgz, moves, carry, dudx, dudz, dwdx, dwdz, x, z):
     """Fickian particle shifting (Lind et al. 2012; DualSPHysics form):
-    dr_i = A h |v_i| dt grad C_i, A = ``coef`` (negative)."""
+    dr_i = A h |v_i| dt grad C_i, A = ``coef`` (negative). With ``carry`` the
+    velocity is moved with the particle: v_i += (dr_i . grad) v_i."""
     for i in range(x.size):
         if moves[i]:
             speed = math.sqrt(u[i] * u[i] + w[i] * w[i])
             s = coef * h * speed * dt
-            x[i] += s * cgx[i]
-            z[i] += s * cgz[i]
+            ddx = s * cgx[i]
+            ddz = s * cgz[i]
+            x[i] += ddx
+            z[i] += ddz
+            if carry:
+                u[i] += ddx * dudx[i] + ddz * dudz[i]
+                w[i] += ddx * dwdx[i] + ddz * dwdz[i]
 
 
 @njit(cache=True)

@@ -123,16 +123,56 @@ def kernel_sums(nbr, count, wk, fk, dxs, dzs, volume, self_w, wsum, cgx, cgz):
 
 
 @njit(cache=True)
-def laplacian_norm(nbr, dxs, dzs, count, fk, volume, include, h, out):
-    """kappa_i = 2 / sum_j V_j |F_ij| r^4 / (r^2 + eta^2): the factor that makes the
-    Brookshaw/Morris Laplacian exact for f = |r - r_i|^2 (continuum value 1)."""
+def laplacian_weights(nbr, dxs, dzs, count, fk, volume, include, h, out):
+    """Per-particle coefficients g_i of the consistent Laplacian.
+
+    With c_ij = 2 V_j |F_ij| / (r^2 + eta^2) and m_ij = (x^2, 2xz, z^2) of
+    r_ji, the operator  sum_j c_ij (g_i . m_ij) [f_j - f_i - r_ji . grad f_i]  is the
+    Laplacian exactly for every quadratic f when g_i solves Q_i g_i = (1, 0, 1),
+    Q_i = 1/2 sum_j c_ij m_ij m_ij^T (a second-order moment correction in the
+    spirit of Fatehi and Manzari 2011). On a regular lattice g_i . m_ij is a constant
+    times r^2, so the operator reduces to the Brookshaw/Morris form normalised to be
+    exact for |r - r_i|^2. Where Q_i is singular, g_i = 0.
+    """
     eta2 = 0.01 * h * h
     for i in range(count.size):
-        s = 0.0
+        q00 = 0.0
+        q01 = 0.0
+        q02 = 0.0
+        q11 = 0.0
+        q12 = 0.0
+        q22 = 0.0
         for k in range(count[i]):
             j = nbr[i, k]
             if not include[j]:
                 continue
-            r2 = dxs[i, k] ** 2 + dzs[i, k] ** 2
-            s += volume[j] * (-fk[i, k]) * r2 * r2 / (r2 + eta2)
-        out[i] = 2.0 / s if s > 0.0 else 0.0
+            dx = dxs[i, k]
+            dz = dzs[i, k]
+            r2 = dx * dx + dz * dz
+            c = volume[j] * (-fk[i, k]) / (r2 + eta2)  # = c_ij / 2
+            m0 = dx * dx
+            m1 = 2.0 * dx * dz
+            m2 = dz * dz
+            q00 += c * m0 * m0
+            q01 += c * m0 * m1
+            q02 += c * m0 * m2
+            q11 += c * m1 * m1
+            q12 += c * m1 * m2
+            q22 += c * m2 * m2
+        # solve the symmetric 3 x 3 system Q g = (1, 0, 1) by Cramer's rule
+        det = (q00 * (q11 * q22 - q12 * q12) - q01 * (q01 * q22 - q12 * q02)
+               + q02 * (q01 * q12 - q11 * q02))
+        if abs(det) <= 1e-300:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0
+            continue
+        b0 = 1.0
+        b1 = 0.0
+        b2 = 1.0
+        out[i, 0] = (b0 * (q11 * q22 - q12 * q12) - q01 * (b1 * q22 - q12 * b2)
+                     + q02 * (b1 * q12 - q11 * b2)) / det
+        out[i, 1] = (q00 * (b1 * q22 - q12 * b2) - b0 * (q01 * q22 - q12 * q02)
+                     + q02 * (q01 * b2 - b1 * q02)) / det
+        out[i, 2] = (q00 * (q11 * b2 - b1 * q12) - q01 * (q01 * b2 - b1 * q02)
+                     + b0 * (q01 * q12 - q11 * q02)) / det

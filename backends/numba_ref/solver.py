@@ -4,6 +4,28 @@ Readable on purpose: each step is the paper's Table 2 in order (pressure from th
 EOS, B of eq. (4), forces, symplectic update), each stage a compiled function from
 the neighbouring modules. The loop over steps is Python; every loop over particles
 is compiled with numba.
+
+Problems with boundary particles (the wavemaker) add, each switched on only when the
+problem has what it needs, so a periodic all-fluid problem runs exactly as before:
+
+* gravity from ``problem.gravity``;
+* dynamic boundary particles (DualSPHysics DBC, standard scheme): density from the
+  continuity equation with fluid neighbours only, clamped to >= rho0, pressure from
+  the equation of state, positions prescribed, no acceleration;
+* the piston: its particles sit at x0 + X(t) with velocity X'(t), both evaluated
+  analytically at each stage time (t at the predictor's force evaluation, t + dt/2
+  at the corrector's, t + dt after the step);
+* corrected scheme (Table 2): steps 5-6 (:func:`boundaries.include_mask`) before B of
+  eq. (4); wall and piston pressure from eq. (18) (:func:`boundaries.wall_pressure`;
+  their density is then held fixed); free-surface particles from eq. (19)
+  (:func:`boundaries.free_surface_flags`) use eqs. (9) and (11), the rest eqs. (16)
+  and (17); free-surface particles are not shifted, their neighbours only along the
+  surface (:func:`boundaries.shifting_gradient`);
+* the damping zone after each corrector (:func:`boundaries.damp`);
+* probes sampled at multiples of ``problem.probe_interval`` (the step is clamped to
+  hit them, as for snapshot times), returned as ``probe_u``, ``probe_w``,
+  ``probe_eta``, ``probe_flag`` on (time, probe);
+* a particle leaving the domain box ends the run as ``diverged``, naming it.
 """
 
 from __future__ import annotations
@@ -15,9 +37,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from harness.problem import FLUID, Problem
+from harness.problem import FLUID, KIND_NAMES, PISTON, Problem
 
-from . import eos, forces, integrator, operators
+from . import boundaries, eos, forces, integrator, operators, probes
 from .kernels import KERNEL_IDS, SUPPORT, kernel_w
 from .neighbours import NeighbourTable, make_grid
 
@@ -25,6 +47,10 @@ VISC_IDS = {"none": forces.VISC_NONE, "artificial": forces.VISC_ARTIFICIAL,
             "laminar": forces.VISC_LAMINAR, "laminar+artificial": forces.VISC_BOTH}
 DDT_IDS = {"none": forces.DDT_NONE, "molteni": forces.DDT_MOLTENI,
            "fourtakas": forces.DDT_FOURTAKAS}
+#: eq. (18) is used where its denominator times rho0 h exceeds this (else extrapolation)
+WALL_DEN_MIN = 0.05
+#: probe_flag bits (harness.cases.wavemaker uses the same values)
+FLAG_VELOCITY_THIN, FLAG_ETA_NONE = 1, 2
 
 
 @dataclass
@@ -70,7 +96,8 @@ class Evaluation:
         self.det_a = np.ones(n)
         self.b_ok = np.zeros(n, np.uint8)
         self.wsum, self.cgx, self.cgz = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.lap_norm = np.ones(n)
+        self.sgx, self.sgz = np.zeros(n), np.zeros(n)
+        self.lap_norm = np.zeros((n, 3))
         self.gux, self.guz, self.gwx, self.gwz = (np.zeros(n) for _ in range(4))
 
 
@@ -109,9 +136,42 @@ class Simulation:
         self.steps = 0
         self.dt_min = math.inf
         self.dt_max = 0.0
+        self.t = 0.0
+        # -- boundaries, piston, free surface (all off for a periodic all-fluid problem)
+        self.bound = self.kind != FLUID
+        self.has_bound = bool(self.bound.any())
+        self.piston_mask = self.kind == PISTON
+        self.piston = problem.piston if self.piston_mask.any() else None
+        if self.piston is not None:
+            self.piston_x0 = self.x[self.piston_mask] - self.piston.position(0.0)
+            self.u[self.piston_mask] = self.piston.velocity(0.0)
+            self.w[self.piston_mask] = 0.0
+        self.wall_eq18 = self.corrected and self.has_bound
+        self.detect_fs = self.corrected and problem.free_surface
+        self.fs = np.zeros(n, np.uint8)
+        self.wall_mode = np.zeros(n, np.int8)
+        self.stats = {"wall_eq18": 0, "wall_extrapolated": 0, "free_surface": 0,
+                      "evaluations": 0}
+        if self.wall_eq18:
+            nrm = problem.normal
+            if nrm is None:
+                raise ValueError("the corrected scheme's wall pressure (eq. (18)) needs "
+                                 "problem.normal for the boundary particles")
+            self.nx_ = np.ascontiguousarray(nrm[:, 0], dtype=float)
+            self.nz_ = np.ascontiguousarray(nrm[:, 1], dtype=float)
+        self.probe_on = (problem.probe_interval > 0.0
+                         and (problem.probes.size > 0 or problem.eta_probes.size > 0))
 
     # -- one force evaluation -------------------------------------------------
-    def evaluate(self, x, z, u, w, rho) -> float:
+    def piston_back(self, t: float) -> float:
+        """x of the piston's back face at time t (its last particle layer - dp/2)."""
+        if self.piston is None:
+            return 0.0
+        return float(self.piston_x0.min()) + self.piston.position(t) - 0.5 * self.pb.dp
+
+    def evaluate(self, x, z, u, w, rho, t: float | None = None) -> float:
+        """One force evaluation at state (x, z, u, w, rho) and time t (default self.t)."""
+        t = self.t if t is None else t
         pb, ev, tab = self.pb, self.ev, self.table
         t0 = time.perf_counter()
         grid = make_grid(pb.domain, self.radius, x, z)
@@ -124,23 +184,47 @@ class Simulation:
         t1 = time.perf_counter()
         volume = self.mass / rho
         if self.corrected:
+            if self.has_bound:  # Table 2, steps 5-6: who stays in the neighbourhood
+                boundaries.include_mask(tab.nbr, tab.dx, tab.dz, tab.count, x, z, self.kind,
+                                        self.piston_back(t), self.piston is not None,
+                                        0.5 * pb.dp, self.include)
             operators.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
                                       self.include, self.sp["min_det"], ev.bmat, ev.det_a,
                                       ev.b_ok)
             self.corr[:] = ev.b_ok
         needs_sums = self.sp["shifting"] != 0.0
-        if needs_sums:
+        if self.detect_fs:  # Table 2, step 4: eq. (19); step 7: standard operators there
+            boundaries.surface_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz,
+                                    volume, self.include, self.self_w, ev.wsum, ev.cgx, ev.cgz)
+            boundaries.free_surface_flags(self.kind, ev.det_a, ev.b_ok, ev.bmat, ev.wsum,
+                                          ev.cgx, ev.cgz, self.h, self.sp["fs_det_b"],
+                                          self.sp["fs_kernel_sum"], self.sp["fs_grad_sum"],
+                                          self.sp["fs_norm_b"], self.fs)
+            self.corr[self.fs == 1] = 0
+        elif needs_sums:
             operators.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
                                   self.self_w, ev.wsum, ev.cgx, ev.cgz)
         laminar = self.visc in (forces.VISC_LAMINAR, forces.VISC_BOTH)
         if laminar and self.lap_form == 1:
-            operators.laplacian_norm(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
-                                     self.include, self.h, ev.lap_norm)
+            operators.laplacian_weights(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
+                                        self.include, self.h, ev.lap_norm)
+        if (laminar and self.lap_form == 1) or self.sp["shift_velocity"]:
+            if not self.corrected:  # the velocity gradient needs B even in the standard scheme
+                operators.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
+                                          self.include, self.sp.get("min_det", 0.05), ev.bmat,
+                                          ev.det_a, ev.b_ok)
             for f, gx_, gz_ in ((u, ev.gux, ev.guz), (w, ev.gwx, ev.gwz)):
                 operators.corrected_gradient(f, tab.nbr, tab.dx, tab.dz, tab.count, self.fk,
                                              volume, ev.bmat, gx_, gz_)
         t2 = time.perf_counter()
         eos.pressure(rho, pb.rho0, self.c0, self.gamma, self.sp["background_pressure"], ev.p)
+        if self.wall_eq18:  # Table 2, step 3
+            a_piston = self.piston.acceleration(t) if self.piston is not None else 0.0
+            boundaries.wall_pressure(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk,
+                                     self.mass, rho, self.kind, self.include, self.nx_,
+                                     self.nz_, pb.gravity[0], pb.gravity[1], a_piston, self.h,
+                                     pb.rho0, self.sp["min_det"], WALL_DEN_MIN, ev.p,
+                                     self.wall_mode)
         mu_max = forces.interact(
             tab.nbr, tab.dx, tab.dz, tab.count, self.fk, self.mass, rho, u, w, ev.p,
             self.kind, self.moves, self.corr, ev.bmat, self.include,
@@ -148,6 +232,15 @@ class Simulation:
             self.ddt, self.sp["ddt_coefficient"], pb.gravity[0], pb.gravity[1],
             self.lap_form, ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz, ev.ax, ev.az, ev.drho,
         )
+        if self.wall_eq18:  # wall density is not integrated: eq. (18) gives the pressure
+            ev.drho[self.bound] = 0.0
+        if self.wall_eq18 or self.detect_fs:
+            st = self.stats
+            st["evaluations"] += 1
+            st["wall_eq18"] += int(np.count_nonzero(self.wall_mode == boundaries.WP_EQ18))
+            st["wall_extrapolated"] += int(np.count_nonzero(
+                self.wall_mode == boundaries.WP_EXTRAPOLATED))
+            st["free_surface"] += int(np.count_nonzero(self.fs))
         t3 = time.perf_counter()
         self.times.neighbours += t1 - t0
         self.times.renormalisation += t2 - t1
@@ -156,8 +249,10 @@ class Simulation:
 
     # -- one symplectic step --------------------------------------------------
     def step(self, dt_limit: float) -> float:
+        """Advance one symplectic step of at most ``dt_limit`` from ``self.t``."""
         ev = self.ev
-        mu_max = self.evaluate(self.x, self.z, self.u, self.w, self.rho)
+        t = self.t
+        mu_max = self.evaluate(self.x, self.z, self.u, self.w, self.rho, t)
         a_max = integrator.max_acceleration(ev.ax, ev.az, self.moves)
         if self.sp["dt_fixed"] > 0.0:
             dt = self.sp["dt_fixed"]
@@ -170,23 +265,49 @@ class Simulation:
         xh, zh, uh, wh, rhoh = xn.copy(), zn.copy(), un.copy(), wn.copy(), rhon.copy()
         integrator.predictor(dt, xn, zn, un, wn, rhon, ev.ax, ev.az, ev.drho, self.moves,
                              xh, zh, uh, wh, rhoh)
+        if self.has_bound:
+            self.boundary_state(xh, uh, rhoh, t + 0.5 * dt)
         self.wrap(xh, zh)
         self.times.integration += time.perf_counter() - t0
-        self.evaluate(xh, zh, uh, wh, rhoh)
+        self.evaluate(xh, zh, uh, wh, rhoh, t + 0.5 * dt)
         t0 = time.perf_counter()
         x1, z1, u1, w1, rho1 = xn.copy(), zn.copy(), un.copy(), wn.copy(), rhon.copy()
         integrator.corrector(dt, xn, zn, un, wn, rhon, rhoh, ev.ax, ev.az, ev.drho, self.moves,
                              x1, z1, u1, w1, rho1)
         if self.sp["shifting"] != 0.0:
-            integrator.shift(dt, self.h, self.sp["shifting"], u1, w1, ev.cgx, ev.cgz,
-                             self.moves, x1, z1)
+            if self.detect_fs:
+                # free surface: no shift at it, only along it next to it
+                boundaries.shifting_gradient(self.table.nbr, self.table.count, self.kind,
+                                             self.fs, ev.cgx, ev.cgz, ev.sgx, ev.sgz)
+                integrator.shift(dt, self.h, self.sp["shifting"], u1, w1, ev.sgx, ev.sgz,
+                                 self.moves, self.sp["shift_velocity"], ev.gux, ev.guz, ev.gwx,
+                                 ev.gwz, x1, z1)
+            else:
+                integrator.shift(dt, self.h, self.sp["shifting"], u1, w1, ev.cgx, ev.cgz,
+                                 self.moves, self.sp["shift_velocity"], ev.gux, ev.guz, ev.gwx,
+                                 ev.gwz, x1, z1)
+        if self.has_bound:
+            self.boundary_state(x1, u1, rho1, t + dt)
+        if self.pb.damping is not None:
+            dz_ = self.pb.damping
+            boundaries.damp(dt, x1, u1, w1, self.kind, dz_.x0, dz_.x1, dz_.lam)
         self.wrap(x1, z1)
         self.x, self.z, self.u, self.w, self.rho = x1, z1, u1, w1, rho1
         self.times.integration += time.perf_counter() - t0
+        self.t = t + dt
         self.steps += 1
         self.dt_min = min(self.dt_min, dt)
         self.dt_max = max(self.dt_max, dt)
         return dt
+
+    def boundary_state(self, x, u, rho, t: float) -> None:
+        """Prescribed piston position and velocity at time t; DBC density floor."""
+        if self.piston is not None:
+            xp, up, _ = self.piston.state(t)
+            x[self.piston_mask] = self.piston_x0 + xp
+            u[self.piston_mask] = up
+        if not self.wall_eq18:
+            boundaries.clamp_density(rho, self.kind, self.pb.rho0)
 
     def wrap(self, x, z) -> None:
         d = self.pb.domain
@@ -200,6 +321,13 @@ class Simulation:
                 and np.isfinite(self.u).all() and np.isfinite(self.w).all()
                 and np.isfinite(self.rho).all()):
             raise Diverged(t, "non-finite position, velocity or density")
+        if self.has_bound:
+            i = boundaries.outside(self.x, self.z, self.pb.domain)
+            if i >= 0:
+                d = self.pb.domain
+                raise Diverged(t, f"{KIND_NAMES[int(self.kind[i])]} particle {i} left the "
+                                  f"domain at (x, z) = ({self.x[i]:.4g}, {self.z[i]:.4g}); box "
+                                  f"[{d.xmin:.4g}, {d.xmax:.4g}] x [{d.zmin:.4g}, {d.zmax:.4g}]")
         ratio = float(np.max(np.abs(self.rho / self.pb.rho0 - 1.0)))
         if ratio > self.sp["max_density_ratio"]:
             raise Diverged(t, f"density deviates by {ratio:.3g} of rho0 "
@@ -210,38 +338,99 @@ class Simulation:
         p = np.empty_like(self.rho)
         eos.pressure(self.rho, self.pb.rho0, self.c0, self.gamma,
                      self.sp["background_pressure"], p)
+        if self.wall_eq18:  # boundary pressure of the last force evaluation, eq. (18)
+            p[self.bound] = self.ev.p[self.bound]
         return {"x": self.x.copy(), "z": self.z.copy(), "u": self.u.copy(),
                 "w": self.w.copy(), "p": p, "rho": self.rho.copy()}
+
+    def sample_probes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """u, w (at ``problem.probes``), eta (at ``problem.eta_probes``) and the flags."""
+        pb = self.pb
+        npr = max(pb.probes.shape[0], pb.eta_probes.size)
+        u = np.full(npr, np.nan)
+        w = np.full(npr, np.nan)
+        eta = np.full(npr, np.nan)
+        flag = np.zeros(npr, np.int8)
+        if pb.probes.size:
+            m = pb.probes.shape[0]
+            su = np.empty(m)
+            probes.probe_velocity(np.ascontiguousarray(pb.probes[:, 0]),
+                                  np.ascontiguousarray(pb.probes[:, 1]), self.x, self.z,
+                                  self.u, self.w, self.mass, self.rho, self.kind, self.kernel,
+                                  self.h, u[:m], w[:m], su)
+            flag[:m] |= np.where(np.isnan(u[:m]), FLAG_VELOCITY_THIN, 0).astype(np.int8)
+        if pb.eta_probes.size:
+            m = pb.eta_probes.size
+            # z is measured from the bed; start clear of the bed's own kernel deficit
+            z_start = min(2.0 * self.h, 0.5 * pb.still_level)
+            probes.probe_eta(np.ascontiguousarray(pb.eta_probes, dtype=float), self.x, self.z,
+                             self.mass, self.rho, self.kind, self.kernel, self.h, z_start,
+                             pb.domain.zmax, 0.25 * pb.dp, pb.still_level, eta[:m])
+            flag[:m] |= np.where(np.isnan(eta[:m]), FLAG_ETA_NONE, 0).astype(np.int8)
+        return u, w, eta, flag
 
     def run(self) -> xr.Dataset:
         spec = self.pb.spec
         out_times = list(spec.output_times)
         snaps: list[dict[str, np.ndarray]] = []
         taken: list[float] = []
-        t = 0.0
+        samples: list[tuple[np.ndarray, ...]] = []
+        sample_times: list[float] = []
+        self.t = t = 0.0
         status, reason, t_fail = "ok", "", math.nan
         eps = 1e-12 * max(1.0, spec.t_end)
         if out_times and out_times[0] <= eps:
             snaps.append(self.snapshot())
             taken.append(out_times.pop(0))
+        interval = self.pb.probe_interval
+        n_samples = int(math.floor(spec.t_end / interval + 1e-9)) + 1 if self.probe_on else 0
+        k_sample = 0
+        if n_samples:
+            samples.append(self.sample_probes())
+            sample_times.append(0.0)
+            k_sample = 1
         try:
             while t < spec.t_end - eps:
                 target = out_times[0] if out_times else spec.t_end
+                if k_sample < n_samples:
+                    target = min(target, k_sample * interval)
                 dt = self.step(target - t)
                 t = t + dt
                 if abs(target - t) <= eps:
                     t = target
+                self.t = t
                 self.check(t)
                 if self.progress is not None:
                     self.progress(t, self.steps)
                 if out_times and t >= out_times[0] - eps:
                     snaps.append(self.snapshot())
                     taken.append(out_times.pop(0))
+                if k_sample < n_samples and t >= k_sample * interval - eps:
+                    samples.append(self.sample_probes())
+                    sample_times.append(k_sample * interval)
+                    k_sample += 1
                 if dt < 1e-9 * spec.t_end and t < spec.t_end - eps:
                     raise Diverged(t, f"time step collapsed to {dt:.3g} s")
         except Diverged as exc:
             status, reason, t_fail = "diverged", exc.reason, exc.time
-        return self.dataset(snaps, taken, t, status, reason, t_fail)
+        ds = self.dataset(snaps, taken, t, status, reason, t_fail)
+        if self.probe_on:
+            self.add_probes(ds, samples, sample_times)
+        return ds
+
+    def add_probes(self, ds: xr.Dataset, samples, sample_times) -> None:
+        npr = max(self.pb.probes.shape[0], self.pb.eta_probes.size)
+        ds.coords["time"] = np.asarray(sample_times, float)
+        ds.coords["probe"] = np.arange(npr)
+        names = ["probe_u", "probe_w", "probe_eta", "probe_flag"]
+        for k, name in enumerate(names):
+            if name == "probe_eta" and not self.pb.eta_probes.size:
+                continue
+            if name in ("probe_u", "probe_w") and not self.pb.probes.size:
+                continue
+            arr = (np.stack([s[k] for s in samples]) if samples
+                   else np.zeros((0, npr), np.int8 if k == 3 else float))
+            ds[name] = (("time", "probe"), arr)
 
     def dataset(self, snaps, taken, t, status, reason, t_fail) -> xr.Dataset:
         n = self.pb.n
@@ -260,6 +449,12 @@ class Simulation:
             "dt_max": self.dt_max if self.steps else math.nan,
             **self.times.as_attrs(),
         }
+        ne = self.stats["evaluations"]
+        if ne:
+            nb = max(int(np.count_nonzero(self.bound)), 1)
+            attrs["wall_eq18_fraction"] = self.stats["wall_eq18"] / (ne * nb)
+            attrs["wall_extrapolated_fraction"] = self.stats["wall_extrapolated"] / (ne * nb)
+            attrs["free_surface_particles_mean"] = self.stats["free_surface"] / ne
         return xr.Dataset(
             data,
             coords={"snapshot_time": np.asarray(taken, float), "particle": np.arange(n)},

@@ -41,7 +41,7 @@ class TaylorGreenCase(Case):
         Param("mach", 0.1, "1", "U / c0 used when the scheme's c0 is 0 (c0 = U / mach)",
               lo=0.0, hi=1.0, lo_open=True),
     ))
-    scheme_defaults = {"viscosity": "laminar", "alpha": 0.0, "ddt": "none"}
+    scheme_defaults = {"viscosity": "laminar", "alpha": 0.0}
     norms = ("l1_speed", "l1_u", "l1_w", "l1_p", "linf_peak")
 
     def default_c0(self, p):

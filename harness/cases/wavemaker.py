@@ -29,15 +29,21 @@ Boundaries
 Piston
     X(t) = F(t) [(S0/2) sin(omega t) + a2 sin(2 omega t)] (Biesel first order, Madsen
     1971 second order; a2 = 0 for ``wave_order`` = 1), F the ramp of
-    :func:`references.piston.ramp` over ``ramp_periods`` periods (default 2), so
-    position and velocity start from zero with zero slope. ``piston_enabled`` =
-    false keeps the piston still (a still tank, for tests).
+    :func:`references.piston.ramp` over ``ramp_periods`` periods, so position and
+    velocity start from zero with zero slope. Default one period: the end of the ramp
+    travels with the group velocity (1.81 m/s for the paper's wave) and reaches the
+    probe at 6 m at 2 + 3.3 = 5.3 s, the start of the paper's settled window; with two
+    periods it would arrive at 7.3 s, inside the window, and the first 2 s of the window
+    would see a wave still growing (40 % low at 5 s). The run records
+    ``ramp_end_at_probe``. ``piston_enabled`` = false keeps the piston still (a still
+    tank, for tests).
 
 Damping
     Over the last ``damping_length`` of the flume (default one linear wavelength,
-    4.52 m for the paper's wave): v <- v max(0, 1 - dt lam s^2), s = clamp((x - x0) /
-    (x1 - x0), 0, 1), lam = ``damping_lambda`` (DualSPHysics's redumax, default 10),
-    applied to fluid particles after each corrector. This is DualSPHysics's form
+    4.52 m for the paper's wave, but at most half the flume):
+    v <- v max(0, 1 - dt lam s^2), s = clamp((x - x0) / (x1 - x0), 0, 1),
+    lam = ``damping_lambda`` (DualSPHysics's redumax, default 10), applied to fluid
+    particles after each corrector. This is DualSPHysics's form
     (numerator x - x0, strongest at the far wall); the paper's eq. (21) prints
     x - x1, which would damp most where the zone starts and not at all at the wall
     (REFERENCES.md, "Damping zone").
@@ -91,10 +97,12 @@ def wave(p: Mapping[str, Any]) -> StokesWave2:
 
 
 def damping_length(p: Mapping[str, Any]) -> float:
-    """The damping zone's length: the parameter, or one linear wavelength when it is 0."""
+    """The damping zone's length: the parameter, or, when it is 0, one linear wavelength
+    but at most half the flume (a short test flume keeps room for the probe)."""
     if p["damping_length"] > 0.0:
         return float(p["damping_length"])
-    return 2.0 * math.pi / wavenumber(p["period"], p["depth"], p["gravity"])
+    wl = 2.0 * math.pi / wavenumber(p["period"], p["depth"], p["gravity"])
+    return min(wl, 0.5 * p["flume_length"])
 
 
 def piston_height(p: Mapping[str, Any]) -> float:
@@ -120,10 +128,11 @@ class WavemakerCase(Case):
         Param("probe_z", 0.4, "m", "velocity probe height above the bed", lo=0.0, hi=100.0,
               lo_open=True),
         Param("damping_length", 0.0, "m", "length of the damping zone at the right end; "
-              "0 takes one linear wavelength (4.52 m for the default wave)", lo=0.0, hi=1e3),
+              "0 takes one linear wavelength (4.52 m for the default wave), at most half "
+              "the flume", lo=0.0, hi=1e3),
         Param("damping_lambda", 10.0, "s-1", "damping coefficient lambda of eq. (21) "
               "(DualSPHysics redumax); 0 turns damping off", lo=0.0, hi=1e4),
-        Param("ramp_periods", 2.0, "1", "the paddle motion is ramped in over this many "
+        Param("ramp_periods", 1.0, "1", "the paddle motion is ramped in over this many "
               "periods (references.piston.ramp); 0: no ramp", lo=0.0, hi=100.0),
         Param("piston_enabled", True, "", "false keeps the piston still (still tank)",
               kind="bool"),
@@ -195,7 +204,7 @@ class WavemakerCase(Case):
         amps = (a1, a2) if p["piston_enabled"] else (0.0, 0.0)
         travel = abs(amps[0]) + abs(amps[1])
         motion = PistonMotion(amplitudes=amps, omega=omega, phase=0.0,
-                              ramp_time=p["ramp_periods"] * p["period"], face=0.0)
+                              ramp_time=p["ramp_periods"] * p["period"])
 
         # fluid: nx columns x nz rows, filling [0, L] x [0, d] exactly
         i, j = np.meshgrid(np.arange(nx), np.arange(nz), indexing="ij")
@@ -228,6 +237,7 @@ class WavemakerCase(Case):
         mass = rho * dx * dz
 
         wl = 2.0 * math.pi / k
+        cg = 0.5 * omega / k * (1.0 + 2.0 * k * d / math.sinh(2.0 * k * d))
         ld = damping_length(p)
         damping = (DampingZone(x0=length - ld, x1=length, lam=p["damping_lambda"])
                    if p["damping_lambda"] > 0.0 else None)
@@ -249,6 +259,8 @@ class WavemakerCase(Case):
             "paddle_amplitude_1": amps[0],
             "paddle_amplitude_2": amps[1],
             "ramp_time": motion.ramp_time,
+            "group_velocity": cg,
+            "ramp_end_at_probe": motion.ramp_time + p["probe_x"] / cg,
             "damping_x0": length - ld if damping else math.nan,
             "damping_x1": length if damping else math.nan,
             "damping_form": "DualSPHysics: v *= max(0, 1 - dt lam ((x - x0)/(x1 - x0))^2)",

@@ -1,0 +1,133 @@
+"""Scheme-variant comparison: the variant x dp Dataset, its tables and figures, the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import harness
+from harness.cli import main
+from harness.comparison import resolve_variants
+from harness.errors import SpecError
+from harness.storage import open_result
+from harness.variants import TABLE3, get_variant
+
+T_END = 0.02
+NX = [16, 24]
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cmp")
+    return harness.compare("taylor_green", "SS,case4", nx=NX, t_end=T_END, out=out), out
+
+
+def test_dataset_has_variant_by_dp_and_the_parameters_as_coordinates(result):
+    res, out = result
+    ds = res.dataset
+    assert list(ds["variant"].values) == ["SS", "case4"]
+    np.testing.assert_allclose(ds["dp"].values, [1 / 16, 1 / 24])
+    assert list(ds["nx"].values) == NX
+    for n in ("l1_speed", "l1_u", "l1_w", "l1_p", "linf_peak"):
+        assert ds[n].dims == ("variant", "dp")
+    for k in ("order", "order_stderr", "order_ci_low", "order_ci_high"):
+        assert ds[k].dims == ("variant", "metric")
+    assert (ds["status"].values == "ok").all()
+    # the scheme and every scheme parameter of each variant, along variant
+    assert list(ds["scheme"].values) == ["standard", "corrected"]
+    for lab in ("SS", "case4"):
+        for name, value in get_variant(lab).params:
+            got = ds[name].sel(variant=lab).values.item()
+            assert got == value, (lab, name, got, value)
+    assert ds["alpha"].dims == ("variant",)
+    # the values are the runs' own norms
+    for r in res.runs:
+        lab = r.spec.variant
+        assert float(ds["l1_u"].sel(variant=lab, dp=r.spec.dp)) == r.norms["l1_u"]
+    # two resolutions: the order is the slope between them
+    l1 = ds["l1_u"].sel(variant="case4").values
+    expect = math.log(l1[0] / l1[1]) / math.log(24 / 16)
+    assert float(ds["order"].sel(variant="case4", metric="l1_u")) == pytest.approx(expect)
+    # stored as a comparison file
+    stored = open_result(res.path, "comparison")
+    assert stored.attrs["sph_harness_kind"] == "comparison"
+    np.testing.assert_array_equal(stored["l1_u"].values, ds["l1_u"].values)
+    assert list(stored["variant"].values) == ["SS", "case4"]
+
+
+def test_tables_and_figures(result):
+    res, out = result
+    md = res.markdown.read_text()
+    assert res.markdown.parent == out and res.csv.parent == out
+    assert "## l1_u" in md and "## l1_w" in md
+    assert "| SS | standard |" in md and "| case4 | corrected |" in md
+    assert "L1 at dp=0.0625" in md and "95 % CI" in md
+    df = pd.read_csv(res.csv)
+    assert len(df) == 2 * 5  # variants x norms
+    row = df[(df["variant"] == "case4") & (df["metric"] == "l1_u")].iloc[0]
+    ds = res.dataset
+    assert row["dp=0.0625"] == pytest.approx(float(ds["l1_u"].sel(variant="case4").values[0]))
+    assert row["order"] == pytest.approx(float(ds["order"].sel(variant="case4", metric="l1_u")))
+    assert {"alpha", "ddt_coefficient"} <= set(df.columns)  # the parameters that differ
+    assert len(res.figures) == 5
+    for f in res.figures:
+        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 5000
+
+
+def test_the_comparison_agrees_with_a_study_of_the_same_variant(result, monkeypatch):
+    import harness.executor as ex
+
+    res, out = result
+    calls = []
+    real = ex.run_spec
+    monkeypatch.setattr(ex, "run_spec", lambda *a, **k: calls.append(a) or real(*a, **k))
+    study = harness.verify("taylor_green", variant="SS", nx=NX, t_end=T_END, out=out)
+    assert calls == []  # the same runs: loaded from the comparison's cache
+    assert float(study["order"].sel(metric="l1_u")) == pytest.approx(
+        float(res.dataset["order"].sel(variant="SS", metric="l1_u")))
+
+
+def test_variant_names():
+    assert resolve_variants("table3") == list(TABLE3)
+    assert resolve_variants("SS, case4,SS") == ["SS", "case4"]
+    assert resolve_variants(["standard", "corrected"]) == ["standard", "corrected"]
+    with pytest.raises(SpecError, match="case99"):
+        resolve_variants("SS,case99")
+    with pytest.raises(SpecError, match="empty"):
+        resolve_variants(" , ")
+
+
+def test_cli_compare(tmp_path, capsys):
+    rc = main(["compare", "taylor_green", "--variants", "standard,corrected", "--nx", "16,24",
+               "--t-end", str(T_END), "--out", str(tmp_path), "--json", "--quiet"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    summary = json.loads(out)
+    assert summary["variants"] == ["standard", "corrected"]
+    assert len(summary["runs"]) == 4 and {r["status"] for r in summary["runs"]} == {"ok"}
+    ds = open_result(summary["comparison_file"], "comparison")
+    assert ds.sizes == {"variant": 2, "dp": 2, "metric": 5}
+    assert "| corrected | corrected |" in err  # the table goes to stderr with --json
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--variants", "SS,case99", "--nx", "16,24"], "case99"),
+    (["--variants", "SS"], "--dp"),
+    (["--variants", "SS", "--nx", "16,x"], "--nx"),
+])
+def test_cli_compare_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, needle):
+    rc = main(["compare", "taylor_green", *argv, "--out", str(tmp_path / "o"), "--quiet"])
+    out, err = capsys.readouterr()
+    assert rc == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err
+    assert not (tmp_path / "o").exists()

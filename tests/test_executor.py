@@ -1,0 +1,324 @@
+"""The executor: cache and resume by run key, failures recorded, pool and Dask agree.
+
+Real Taylor-Green runs at nx = 16..32 and t_end = 0.02 (a fraction of a second each).
+"Executed" counts the calls of the runner (``harness.executor.run_spec``), so a test
+can tell a run that was done from one that was loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+import harness.executor as ex
+from harness.cli import main
+from harness.executor import (InProcessExecutor, ProcessPoolExecutor, RunKey, Task,
+                              find_cached, run_key, run_many)
+from harness.spec import make_spec
+from harness.storage import open_result
+
+T_END = 0.02
+
+
+def spec(nx=16, scheme="standard", **over):
+    return make_spec("taylor_green", scheme, nx=nx, t_end=T_END, overrides=over)
+
+
+@pytest.fixture
+def executed(monkeypatch):
+    """The specs actually run (in this process), in order."""
+    calls: list = []
+    real = ex.run_spec
+
+    def counting(s, backend="numba", out_dir=None, progress=None):
+        calls.append(s)
+        return real(s, backend, out_dir, progress=progress)
+
+    monkeypatch.setattr(ex, "run_spec", counting)
+    return calls
+
+
+def run_files(d: Path) -> list[Path]:
+    return sorted(p for p in Path(d).glob("*.nc") if not p.name.startswith("."))
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+
+
+# --------------------------------------------------------------------------
+# cache
+# --------------------------------------------------------------------------
+
+def test_a_finished_run_is_loaded_not_rerun(tmp_path, executed):
+    tasks = [(spec(16), "numba"), (spec(24), "numba")]
+    first = run_many(tasks, tmp_path)
+    assert len(executed) == 2 and [r.cached for r in first] == [False, False]
+    second = run_many(tasks, tmp_path)
+    assert len(executed) == 2, "a finished run was run again"
+    assert [r.cached for r in second] == [True, True]
+    for a, b in zip(first, second):
+        assert a.path == b.path and a.norms == b.norms and a.status == b.status == "ok"
+    # the run file records its key; the index names the file
+    attrs = open_result(first[0].path, "run").attrs
+    key = run_key(tasks[0][0], "numba")
+    assert attrs["run_key"] == key.id and key.matches(attrs)
+    entry = json.loads((tmp_path / ex.INDEX_DIR / f"{key.id}.json").read_text())
+    assert entry["status"] == "ok" and (tmp_path / entry["path"]) == first[0].path
+    # --no-cache reruns
+    run_many(tasks, tmp_path, cache=False)
+    assert len(executed) == 4
+    # duplicates in one sweep run once
+    run_many(tasks + tasks, tmp_path / "dup")
+    assert len(executed) == 6
+    assert len(run_files(tmp_path / "dup")) == 2
+
+
+def test_a_changed_parameter_reruns_only_the_affected_runs(tmp_path, executed):
+    a, b, c = spec(16), spec(24), spec(16, "corrected")
+    run_many([(a, "numba"), (b, "numba"), (c, "numba")], tmp_path)
+    assert len(executed) == 3
+    c2 = spec(16, "corrected", cfl=0.1)
+    res = run_many([(a, "numba"), (b, "numba"), (c2, "numba")], tmp_path)
+    assert [s.content_hash() for s in executed[3:]] == [c2.content_hash()]
+    assert [r.cached for r in res] == [True, True, False]
+    assert len(run_files(tmp_path)) == 4  # the old c is kept beside the new one
+
+
+def test_a_changed_backend_version_reruns(tmp_path, executed, monkeypatch):
+    from harness.registry import get_backend
+
+    tasks = [(spec(16), "numba"), (spec(24), "numba")]
+    run_many(tasks, tmp_path)
+    be = get_backend("numba")
+    monkeypatch.setattr(type(be), "version", be.version + ".post1")
+    res = run_many(tasks, tmp_path)
+    assert len(executed) == 4 and not any(r.cached for r in res)
+    assert {open_result(r.path, "run").attrs["backend_version"] for r in res} == \
+        {be.version}
+    # and the new results are the cache from now on
+    run_many(tasks, tmp_path)
+    assert len(executed) == 4
+
+
+def test_a_file_is_done_only_when_it_is_a_complete_run_of_the_key(tmp_path, executed):
+    (res,) = run_many([(spec(16), "numba")], tmp_path)
+    # a truncated file with the right name is not a finished run
+    data = res.path.read_bytes()
+    res.path.write_bytes(data[: len(data) // 3])
+    (again,) = run_many([(spec(16), "numba")], tmp_path)
+    assert len(executed) == 2 and not again.cached
+    open_result(again.path, "run")  # whole again
+    # an index entry pointing at a missing file, and no file: rerun
+    again.path.unlink()
+    (third,) = run_many([(spec(16), "numba")], tmp_path)
+    assert len(executed) == 3 and third.path.is_file()
+    # a run file without an index entry (killed between the two writes) is found
+    for f in (tmp_path / ex.INDEX_DIR).iterdir():
+        f.unlink()
+    (fourth,) = run_many([(spec(16), "numba")], tmp_path)
+    assert len(executed) == 3 and fourth.cached
+    assert len(list((tmp_path / ex.INDEX_DIR).iterdir())) == 1  # repaired
+
+
+def test_a_failed_run_is_recorded_does_not_stop_the_others_and_is_retried(
+        tmp_path, executed, monkeypatch):
+    from backends.numba_ref import NumbaBackend
+
+    real = NumbaBackend.run
+    bad_dp = spec(24).dp
+
+    def flaky(self, problem):
+        if problem.dp == bad_dp:
+            raise RuntimeError("simulated backend bug")
+        return real(self, problem)
+
+    monkeypatch.setattr(NumbaBackend, "run", flaky)
+    tasks = [(spec(16), "numba"), (spec(24), "numba"), (spec(32), "numba")]
+    res = run_many(tasks, tmp_path)
+    assert [r.status for r in res] == ["ok", "failed", "ok"]
+    assert "simulated backend bug" in res[1].reason
+    assert open_result(res[1].path, "run").attrs["status"] == "failed"
+    # the failed run is retried by the next sweep (and now succeeds); the others not
+    monkeypatch.setattr(NumbaBackend, "run", real)
+    res2 = run_many(tasks, tmp_path)
+    assert [s.dp for s in executed[3:]] == [bad_dp]
+    assert [r.status for r in res2] == ["ok", "ok", "ok"]
+    assert [r.cached for r in res2] == [True, False, True]
+    # a failure never replaces a completed run's file
+    monkeypatch.setattr(NumbaBackend, "run", flaky)
+    (again,) = run_many([tasks[1]], tmp_path, cache=False)
+    assert again.status == "failed" and again.path.name.endswith("_failed.nc")
+    assert open_result(res2[1].path, "run").attrs["status"] == "ok"
+    monkeypatch.setattr(NumbaBackend, "run", real)
+    (back,) = run_many([tasks[1]], tmp_path)
+    assert back.cached and back.status == "ok"
+
+
+def test_bad_input_is_refused_before_any_run(tmp_path, executed):
+    from harness.errors import HarnessError
+
+    bad = make_spec("taylor_green", "standard", nx=16, t_end=T_END,
+                    overrides={"velocity": 5.0, "c0": 1.0})  # EOS-impossible start
+    with pytest.raises(HarnessError, match="c0"):
+        run_many([(spec(16), "numba"), (bad, "numba")], tmp_path)
+    assert executed == [] and not run_files(tmp_path)
+    with pytest.raises(HarnessError, match="unknown backend"):
+        run_many([(spec(16), "fortran")], tmp_path)
+
+
+# --------------------------------------------------------------------------
+# interrupted sweeps
+# --------------------------------------------------------------------------
+
+def test_an_interrupted_sweep_resumes_with_nothing_lost_and_no_duplicate(
+        tmp_path, executed, monkeypatch):
+    real = ex.run_spec  # the counting wrapper
+
+    def interrupt_second(s, backend="numba", out_dir=None, progress=None):
+        if len(executed) == 1:
+            executed.append(s)
+            raise KeyboardInterrupt
+        return real(s, backend, out_dir, progress=progress)
+
+    monkeypatch.setattr(ex, "run_spec", interrupt_second)
+    rc = main(["verify", "taylor_green", "--nx", "16,24,32", "--t-end", str(T_END),
+               "--out", str(tmp_path), "--quiet"])
+    assert rc == 130
+    (done,) = run_files(tmp_path)
+    started = open_result(done, "run").attrs["start_time"]
+    monkeypatch.setattr(ex, "run_spec", real)
+    rc = main(["verify", "taylor_green", "--nx", "16,24,32", "--t-end", str(T_END),
+               "--out", str(tmp_path), "--quiet"])
+    assert rc == 0
+    # the interrupted one and the third ran; the first was kept as it was
+    assert [s.dp for s in executed] == [1 / 16, 1 / 24, 1 / 24, 1 / 32]
+    assert open_result(done, "run").attrs["start_time"] == started
+    runs = [f for f in run_files(tmp_path) if not f.name.startswith("study_")]
+    assert len(runs) == 3 and len({f.name.rsplit("_", 1)[1] for f in runs}) == 3
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+KILLED_SWEEP = textwrap.dedent("""
+    import sys, time
+    import harness.executor as ex
+    real = ex.run_spec
+    n = [0]
+    def slow_after_first(spec, backend="numba", out_dir=None, progress=None):
+        n[0] += 1
+        if n[0] >= 2:
+            time.sleep(120)   # the second run "takes long"; the test kills us here
+        return real(spec, backend, out_dir, progress=progress)
+    ex.run_spec = slow_after_first
+    from harness.cli import main
+    sys.exit(main(sys.argv[1:]))
+""")
+
+
+def test_a_killed_sweep_resumes_with_nothing_lost_and_no_duplicate(tmp_path, executed):
+    out = tmp_path / "sweep"
+    argv = ["verify", "taylor_green", "--nx", "16,24,32", "--t-end", str(T_END),
+            "--out", str(out), "--quiet"]
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_SWEEP, *argv],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and proc.poll() is None:
+            idx = out / ex.INDEX_DIR
+            if idx.is_dir() and any(idx.glob("*.json")) and run_files(out):
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        time.sleep(0.3)
+        os.killpg(proc.pid, signal.SIGKILL)  # killed mid-sweep, as by the OOM killer
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+        proc.stderr.close()
+    (first,) = run_files(out)
+    started = open_result(first, "run").attrs["start_time"]
+    assert main(argv) == 0
+    assert sorted(s.dp for s in executed) == [1 / 32, 1 / 24], "exactly the missing runs ran"
+    assert open_result(first, "run").attrs["start_time"] == started
+    runs = [f for f in run_files(out) if not f.name.startswith("study_")]
+    assert len(runs) == 3
+    assert len(list((out / ex.INDEX_DIR).glob("*.json"))) == 3
+
+
+# --------------------------------------------------------------------------
+# process pool and Dask
+# --------------------------------------------------------------------------
+
+def _norms(results):
+    return [(r.spec.content_hash(), r.status, r.norms) for r in results]
+
+
+def test_process_pool_and_dask_give_the_same_norms_as_in_process(tmp_path):
+    tasks = [(spec(16), "numba"), (spec(24, "corrected"), "numba"), (spec(32), "numba")]
+    ref = run_many(tasks, tmp_path / "inproc", executor=InProcessExecutor())
+    pool = run_many(tasks, tmp_path / "pool", executor=ProcessPoolExecutor(2))
+    assert _norms(pool) == _norms(ref)
+    assert all(r.path.parent == tmp_path / "pool" and r.path.is_file() for r in pool)
+    assert len(list((tmp_path / "pool" / ex.INDEX_DIR).glob("*.json"))) == 3
+    # written by the workers, found by the parent's cache
+    assert all(find_cached(Task(s, b).keyed(), tmp_path / "pool") for s, b in tasks)
+
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        with ex.DaskExecutor(cluster) as dask_ex:
+            dres = run_many(tasks, tmp_path / "dask", executor=dask_ex)
+            assert _norms(dres) == _norms(ref)
+            again = run_many(tasks, tmp_path / "dask", executor=dask_ex)
+            assert all(r.cached for r in again)
+
+
+def test_make_executor_follows_the_options():
+    assert isinstance(ex.make_executor(), InProcessExecutor)
+    assert isinstance(ex.make_executor(jobs=1), InProcessExecutor)
+    pool = ex.make_executor(jobs=3)
+    assert isinstance(pool, ProcessPoolExecutor) and pool.jobs == 3
+
+
+def test_cli_cache_and_no_cache(tmp_path, capsys):
+    argv = ["verify", "taylor_green", "--nx", "16,24", "--t-end", str(T_END),
+            "--out", str(tmp_path), "--json", "--quiet"]
+    assert main(argv + ["--jobs", "1"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert [r["cached"] for r in first["runs"]] == [False, False]
+    assert main(argv) == 0
+    second = json.loads(capsys.readouterr().out)
+    assert [r["cached"] for r in second["runs"]] == [True, True]
+    assert [r["l1_speed"] for r in second["runs"]] == [r["l1_speed"] for r in first["runs"]]
+    assert main(argv + ["--no-cache"]) == 0
+    third = json.loads(capsys.readouterr().out)
+    assert [r["cached"] for r in third["runs"]] == [False, False]
+
+
+@pytest.mark.parametrize("opt", [["--jobs", "0"], ["--jobs", "two"]])
+def test_bad_jobs_exits_2_with_one_line(tmp_path, capsys, opt):
+    rc = main(["verify", "taylor_green", "--nx", "16,24", "--out", str(tmp_path / "o"), *opt])
+    out, err = capsys.readouterr()
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "--jobs" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_run_key_identity():
+    s = spec(16)
+    k = run_key(s, "numba")
+    assert k == run_key(make_spec("taylor_green", "standard", nx=16, t_end=T_END), "numba")
+    assert k.id != run_key(s, "numba", source="abc").id
+    assert k.id != RunKey(k.spec_hash, k.backend, k.backend_version, "9.9").id
+    assert len(ex.source_fingerprint()) == 16
