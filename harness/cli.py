@@ -378,6 +378,18 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_crosscheck(args) -> int:
+    from .crosscheck import run_cli
+
+    return run_cli(args)
+
+
+def cmd_perf(args) -> int:
+    from .perf import run_cli
+
+    return run_cli(args)
+
+
 class _OneLineParser(argparse.ArgumentParser):
     """argparse that reports a usage error as one line (exit status 2)."""
 
@@ -437,6 +449,17 @@ def build_parser() -> argparse.ArgumentParser:
                     help="nightly history (columns night, metric, value[, threshold, verdict])")
     rp.add_argument("--title", default=None, help="page title")
     rp.set_defaults(func=cmd_report)
+    from .crosscheck import add_cli_arguments as _crosscheck_arguments
+    from .perf import add_cli_arguments as _perf_arguments
+
+    xc = sub.add_parser("crosscheck", help="run one spec N steps on several backends and "
+                                           "compare the fields with the first")
+    _crosscheck_arguments(xc)
+    xc.set_defaults(func=cmd_crosscheck)
+    pf = sub.add_parser("perf", help="throughput, phase times, peak memory and cost exponent "
+                                     "of backends over sizes")
+    _perf_arguments(pf)
+    pf.set_defaults(func=cmd_perf)
     return parser
 
 

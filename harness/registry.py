@@ -47,6 +47,8 @@ ENTRY_POINT_GROUP = "sph_harness.backends"
 #: Built-in backends: name -> (module, attribute, dependency that must be importable).
 BUILTIN_BACKENDS: dict[str, tuple[str, str, str]] = {
     "numba": ("backends.numba_ref", "NumbaBackend", "numba"),
+    "numba_parallel": ("backends.numba_parallel", "NumbaParallelBackend", "numba"),
+    "cuda": ("backends.cuda", "CudaBackend", "numba"),
 }
 
 

@@ -57,7 +57,24 @@ _COMMON = (
     Param("max_density_ratio", 0.5, "1",
           "a run is declared diverged when |rho/rho0 - 1| exceeds this", lo=0.0, hi=10.0,
           lo_open=True),
+    # -- how a backend executes the scheme (see EXECUTION_DEFAULTS)
+    Param("max_steps", 0, "1", "stop after this many time steps, with a snapshot of the "
+          "state reached (0: run to t_end)", kind="int", lo=0, hi=10**9),
+    Param("precision", "float64", "", "floating type of the particle fields (positions stay "
+          "float64); a backend runs only the precisions it declares (the reference: float64)",
+          kind="choice", choices=("float64", "float32")),
+    Param("threads", 0, "1", "threads of a multi-threaded backend (numba_parallel); 0 takes "
+          "NUMBA_NUM_THREADS (all cores); single-threaded backends ignore it",
+          kind="int", lo=0, hi=4096),
+    Param("sort_every", 10, "1", "numba_parallel re-sorts the particles by cell every this "
+          "many steps for memory locality (0: never); results do not depend on it beyond "
+          "round-off", kind="int", lo=0, hi=10**9),
 )
+
+#: Parameters added after run hashes were in use. At these values a parameter is left out
+#: of RunSpec.to_dict (hence of spec_json and of content_hash), so every spec written
+#: before they existed keeps its hash and its cached runs; RunSpec.from_json fills them in.
+EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10}
 
 # Eq. (19)'s free-surface criteria, all four required at once. Readings (checked on
 # a still lattice with walls at coefh 0.85, 0.866 and 1.2, and on lattices perturbed by

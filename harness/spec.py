@@ -37,7 +37,8 @@ class RunSpec:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["case_params"] = dict(sorted(self.case_params.items()))
-        d["scheme_params"] = dict(sorted(self.scheme_params.items()))
+        d["scheme_params"] = {k: v for k, v in sorted(self.scheme_params.items())
+                              if not _execution_default(k, v)}
         d["output_times"] = list(self.output_times)
         d["spec_version"] = SPEC_VERSION
         return d
@@ -47,9 +48,12 @@ class RunSpec:
 
     @classmethod
     def from_json(cls, text: str) -> "RunSpec":
+        from .schemes import EXECUTION_DEFAULTS
+
         d = json.loads(text)
         d.pop("spec_version", None)
         d["output_times"] = tuple(d["output_times"])
+        d["scheme_params"] = {**EXECUTION_DEFAULTS, **d["scheme_params"]}
         return cls(**d)
 
     def content_hash(self) -> str:
@@ -69,6 +73,14 @@ class RunSpec:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
         d.update(changes)
         return RunSpec(**d)
+
+
+def _execution_default(name: str, value: Any) -> bool:
+    """Whether ``name`` is an execution parameter at its hash-neutral default."""
+    from .schemes import EXECUTION_DEFAULTS
+
+    return name in EXECUTION_DEFAULTS and value == EXECUTION_DEFAULTS[name] \
+        and type(value) is type(EXECUTION_DEFAULTS[name])
 
 
 def _integer(name: str, value: Any, lo: int, hi: int) -> int:

@@ -54,7 +54,7 @@ __all__ = [
 SCHEMA_VERSION = 1
 KIND_ATTR = "sph_harness_kind"
 SCHEMA_ATTR = "sph_harness_schema"
-KINDS: tuple[str, ...] = ("run", "study", "comparison", "perf")
+KINDS: tuple[str, ...] = ("run", "study", "comparison", "perf", "crosscheck")
 
 _ENGINE = "netcdf4"
 _INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1

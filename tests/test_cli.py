@@ -39,7 +39,8 @@ def test_backends_lists_numba_with_its_capabilities(capsys):
     rc, out, err = _run(capsys, "backends")
     assert rc == 0
     lines = out.splitlines()
-    assert lines[0].startswith("numba ") and "available" in lines[0]
+    (numba_line,) = [ln for ln in lines if ln.startswith("numba ")]  # sorted: cuda comes first
+    assert "available" in numba_line
     text = "\n".join(lines)
     assert "cases: taylor_green" in text
     assert "schemes: corrected, standard" in text

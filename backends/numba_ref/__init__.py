@@ -37,7 +37,7 @@ class NumbaBackend(Backend):
         if (spec.case == "wavemaker" and spec.scheme == "standard"
                 and spec.scheme_params.get("shifting", 0.0) != 0.0):
             raise CapabilityError(
-                "backend 'numba' does not shift particles near a free surface with the "
+                f"backend '{self.name}' does not shift particles near a free surface with the "
                 "standard scheme (it has no free-surface detection; the corrected scheme's "
                 "eq. (19) provides one): set shifting=0 or use --scheme corrected")
 

@@ -43,14 +43,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import prange
+
+from .compile import hot
 
 FLUID_KIND, WALL_KIND, PISTON_KIND = 0, 1, 2
 #: wall_pressure's per-particle outcome
 WP_NONE, WP_EQ18, WP_EXTRAPOLATED, WP_NO_FLUID = 0, 1, 2, 3
 
 
-@njit(cache=True)
+@hot
 def include_mask(nbr, dxs, dzs, count, x, z, kind, back, has_piston, tol, include):
     """Table 2, steps 5 and 6.
 
@@ -64,7 +66,7 @@ def include_mask(nbr, dxs, dzs, count, x, z, kind, back, has_piston, tol, includ
     without fluid neighbours is excluded too (it is nobody's neighbour).
     """
     n = count.size
-    for i in range(n):
+    for i in prange(n):
         k_i = kind[i]
         if k_i == FLUID_KIND:
             include[i] = 1
@@ -80,12 +82,12 @@ def include_mask(nbr, dxs, dzs, count, x, z, kind, back, has_piston, tol, includ
             include[i] = wet
 
 
-@njit(cache=True)
+@hot
 def surface_sums(nbr, count, wk, fk, dxs, dzs, volume, include, self_w, wsum, cgx, cgz):
     """wsum_i = omega_i (W_ii + sum_j W_ij), the left side of eq. (19)'s second criterion
     times omega_i = V_i, and grad C_i = sum_j V_j grad_i W_ij, over included j."""
     n = count.size
-    for i in range(n):
+    for i in prange(n):
         s = self_w
         gx = 0.0
         gz = 0.0
@@ -101,7 +103,7 @@ def surface_sums(nbr, count, wk, fk, dxs, dzs, volume, include, self_w, wsum, cg
         cgz[i] = gz
 
 
-@njit(cache=True)
+@hot
 def free_surface_flags(kind, det_a, b_ok, bmat, wsum, cgx, cgz, h, t_det, t_sum, t_grad,
                        t_normb, fs):
     """Eq. (19), all four criteria at once, for fluid particles:
@@ -113,7 +115,7 @@ def free_surface_flags(kind, det_a, b_ok, bmat, wsum, cgx, cgz, h, t_det, t_sum,
     formed (det(A_i) <= min_det) |B_i|_F = |A_i|_F / det(A_i) >= sqrt(2 / min_det) is
     large, so the last criterion is taken as met.
     """
-    for i in range(kind.size):
+    for i in prange(kind.size):
         if kind[i] != FLUID_KIND:
             fs[i] = 0
             continue
@@ -129,7 +131,7 @@ def free_surface_flags(kind, det_a, b_ok, bmat, wsum, cgx, cgz, h, t_det, t_sum,
         fs[i] = 1 if (c1 and c2 and c3 and c4) else 0
 
 
-@njit(cache=True)
+@hot
 def wall_pressure(nbr, dxs, dzs, count, wk, fk, mass, rho, kind, include, nx_, nz_,
                   gx, gz, a_piston, h, rho0, min_det, den_min, p, mode):
     """Eq. (18) for every included wall and piston particle (see the module doc).
@@ -138,7 +140,7 @@ def wall_pressure(nbr, dxs, dzs, count, wk, fk, mass, rho, kind, include, nx_, n
     update ``p`` in place. ``a_piston`` is the piston's horizontal acceleration.
     """
     n = count.size
-    for i in range(n):
+    for i in prange(n):
         if kind[i] == FLUID_KIND:
             continue
         if not include[i]:
@@ -197,20 +199,20 @@ def wall_pressure(nbr, dxs, dzs, count, wk, fk, mass, rho, kind, include, nx_, n
         mode[i] = WP_EXTRAPOLATED
 
 
-@njit(cache=True)
+@hot
 def clamp_density(rho, kind, rho0):
     """Dynamic boundary particles never drop below rho0 (DualSPHysics: keeps the
     boundary from sucking fluid particles in)."""
-    for i in range(rho.size):
+    for i in prange(rho.size):
         if kind[i] != FLUID_KIND and rho[i] < rho0:
             rho[i] = rho0
 
 
-@njit(cache=True)
+@hot
 def damp(dt, x, u, w, kind, x0, x1, lam):
     """v <- v max(0, 1 - dt lam s^2), s = clamp((x - x0)/(x1 - x0), 0, 1), fluid only."""
     span = x1 - x0
-    for i in range(x.size):
+    for i in prange(x.size):
         if kind[i] != FLUID_KIND:
             continue
         s = (x[i] - x0) / span
@@ -236,7 +238,7 @@ def outside(x, z, domain):
     return int(idx[0]) if idx.size else -1
 
 
-@njit(cache=True)
+@hot
 def shifting_gradient(nbr, count, kind, fs, cgx, cgz, gx_out, gz_out):
     """The concentration gradient that drives shifting near a free surface.
 
@@ -245,7 +247,7 @@ def shifting_gradient(nbr, count, kind, fs, cgx, cgz, gx_out, gz_out):
     normal is the direction of the summed grad C of those neighbours (Lind et al.
     2012: near the surface, shifting acts along it only). Others keep grad C_i.
     """
-    for i in range(count.size):
+    for i in prange(count.size):
         if kind[i] != FLUID_KIND or fs[i]:
             gx_out[i] = 0.0
             gz_out[i] = 0.0

@@ -5,14 +5,16 @@ background pressure."""
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import prange
+
+from .compile import hot
 
 
-@njit(cache=True)
+@hot
 def pressure(rho: np.ndarray, rho0: float, c0: float, gamma: float, p_back: float,
              out: np.ndarray) -> None:
     b = c0 * c0 * rho0 / gamma
-    for i in range(rho.size):
+    for i in prange(rho.size):
         out[i] = b * ((rho[i] / rho0) ** gamma - 1.0) + p_back
 
 

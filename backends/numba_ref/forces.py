@@ -35,23 +35,27 @@ condition).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import prange
+
+from .compile import hot
 
 VISC_NONE, VISC_ARTIFICIAL, VISC_LAMINAR, VISC_BOTH = 0, 1, 2, 3
 DDT_NONE, DDT_MOLTENI, DDT_FOURTAKAS = 0, 1, 2
 
 
-@njit(cache=True)
+@hot
 def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bmat, include,
              h, c0, rho0, gamma, alpha, nu, visc, ddt, delta, gx, gz,
              lap_form, lap_norm, dudx, dudz, dwdx, dwdz,
-             ax, az, drho):
-    """Fill ax, az, drho; return max_i max_j |h v_ij . r_ij / (r^2 + eta^2)| (for dt)."""
+             ax, az, drho, mu_i):
+    """Fill ax, az, drho and mu_i = max_j |h v_ij . r_ij / (r^2 + eta^2)|; return
+    max_i mu_i (for the time step)."""
     n = count.size
     eta2 = 0.01 * h * h
     b_eos = c0 * c0 * rho0 / gamma
-    mu_max = 0.0
-    for i in range(n):
+    # Fourtakas's hydrostatic part is exactly zero without gravity: skip its power
+    hydrostatic = ddt == DDT_FOURTAKAS and (gx != 0.0 or gz != 0.0)
+    for i in prange(n):
         rho_i = rho[i]
         p_i = p[i]
         u_i = u[i]
@@ -66,6 +70,7 @@ def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bm
         acz = 0.0
         dr = 0.0
         diff = 0.0
+        mu_max = 0.0
         for k in range(count[i]):
             j = nbr[i, k]
             if not include[j]:
@@ -99,7 +104,7 @@ def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bm
             # density diffusion, eq. (11), fluid-fluid pairs
             if ddt != DDT_NONE and fluid_i and kind[j] == 0:
                 drho_ji = rho_j - rho_i
-                if ddt == DDT_FOURTAKAS:
+                if hydrostatic:
                     # hydrostatic density difference, g . (r_j - r_i) = -(g . dr)
                     ph = -rho0 * (gx * dx + gz * dz)
                     drho_ji -= rho0 * ((1.0 + ph / b_eos) ** (1.0 / gamma) - 1.0)
@@ -135,10 +140,11 @@ def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bm
                     acx += lam * vx
                     acz += lam * vz
         drho[i] = rho_i * dr + 2.0 * delta * h * c0 * diff
+        mu_i[i] = mu_max
         if moves[i]:
             ax[i] = acx + gx
             az[i] = acz + gz
         else:
             ax[i] = 0.0
             az[i] = 0.0
-    return mu_max
+    return np.max(mu_i) if n > 0 else 0.0

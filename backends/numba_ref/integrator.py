@@ -15,13 +15,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import prange
+
+from .compile import hot
 
 
-@njit(cache=True)
+@hot
 def predictor(dt, x0, z0, u0, w0, rho0_, ax, az, drho, moves, x, z, u, w, rho):
     half = 0.5 * dt
-    for i in range(x0.size):
+    for i in prange(x0.size):
         rho[i] = rho0_[i] + half * drho[i]
         if moves[i]:
             u[i] = u0[i] + half * ax[i]
@@ -30,9 +32,9 @@ def predictor(dt, x0, z0, u0, w0, rho0_, ax, az, drho, moves, x, z, u, w, rho):
             z[i] = z0[i] + half * w0[i]
 
 
-@njit(cache=True)
+@hot
 def corrector(dt, x0, z0, u0, w0, rho_n, rho_half, ax, az, drho, moves, x, z, u, w, rho):
-    for i in range(x0.size):
+    for i in prange(x0.size):
         eps = -drho[i] / rho_half[i] * dt
         rho[i] = rho_n[i] * (2.0 - eps) / (2.0 + eps)
         if moves[i]:
@@ -44,15 +46,14 @@ def corrector(dt, x0, z0, u0, w0, rho_n, rho_half, ax, az, drho, moves, x, z, u,
             w[i] = wn
 
 
-@njit(cache=True)
+@hot
 def max_acceleration(ax, az, moves):
-    m = 0.0
-    for i in range(ax.size):
+    """max |a_i| over the moving particles (0 if none)."""
+    a2 = np.zeros(ax.size)
+    for i in prange(ax.size):
         if moves[i]:
-            a = ax[i] * ax[i] + az[i] * az[i]
-            if a > m:
-                m = a
-    return math.sqrt(m)
+            a2[i] = ax[i] * ax[i] + az[i] * az[i]
+    return math.sqrt(np.max(a2)) if ax.size > 0 else 0.0
 
 
 def time_step(cfl: float, h: float, c0: float, a_max: float, mu_max: float, nu: float,
@@ -65,12 +66,12 @@ def time_step(cfl: float, h: float, c0: float, a_max: float, mu_max: float, nu: 
     return dt
 
 
-@njit(cache=True)
+@hot
 def shift(dt, h, coef, u, w, cgx, cgz, moves, carry, dudx, dudz, dwdx, dwdz, x, z):
     """Fickian particle shifting (Lind et al. 2012; DualSPHysics form):
     dr_i = A h |v_i| dt grad C_i, A = ``coef`` (negative). With ``carry`` the
     velocity is moved with the particle: v_i += (dr_i . grad) v_i."""
-    for i in range(x.size):
+    for i in prange(x.size):
         if moves[i]:
             speed = math.sqrt(u[i] * u[i] + w[i] * w[i])
             s = coef * h * speed * dt
@@ -83,7 +84,7 @@ def shift(dt, h, coef, u, w, cgx, cgz, moves, carry, dudx, dudz, dwdx, dwdz, x, 
                 w[i] += ddx * dwdx[i] + ddz * dwdz[i]
 
 
-@njit(cache=True)
+@hot
 def wrap(x, lo, length):
-    for i in range(x.size):
+    for i in prange(x.size):
         x[i] = lo + (x[i] - lo) % length

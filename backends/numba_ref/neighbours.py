@@ -15,7 +15,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+from .compile import hot
 
 
 @dataclass(frozen=True)
@@ -88,32 +90,41 @@ def bin_particles(x, z, x0, z0, cx, cz, ncx, ncz):
     return cell_of, start, order
 
 
-@njit(cache=True)
+@hot
 def build_table(x, z, radius, x0, z0, cx, cz, ncx, ncz, lx, lz, px, pz,
                 nbr, dxs, dzs, counts):
-    """Fill the neighbour table; returns the largest count found (> stride: overflow)."""
+    """Fill the neighbour table; returns the largest count found (> stride: overflow).
+
+    counts[i] is the number of neighbours found; where it exceeds the stride only
+    the first ``stride`` are stored and the caller must grow the table and rebuild.
+    """
     n = x.size
     stride = nbr.shape[1]
     cell_of, start, order = bin_particles(x, z, x0, z0, cx, cz, ncx, ncz)
     r2max = radius * radius
-    worst = 0
-    for i in range(n):
+    for i in prange(n):
         ci = cell_of[i]
         ix = ci // ncz
         iz = ci - ix * ncz
         k = 0
         for ddx in range(-1, 2):
             jx = ix + ddx
-            if px:
-                jx = (jx + ncx) % ncx
-            elif jx < 0 or jx >= ncx:
-                continue
+            # minimum image: a neighbour cell across a periodic edge holds the images
+            # shifted by one period (the cells are >= the radius, and >= 3 per period)
+            shift_x = 0.0
+            if jx < 0 or jx >= ncx:
+                if not px:
+                    continue
+                shift_x = -lx if jx < 0 else lx
+                jx -= ncx if jx >= ncx else -ncx
             for ddz in range(-1, 2):
                 jz = iz + ddz
-                if pz:
-                    jz = (jz + ncz) % ncz
-                elif jz < 0 or jz >= ncz:
-                    continue
+                shift_z = 0.0
+                if jz < 0 or jz >= ncz:
+                    if not pz:
+                        continue
+                    shift_z = -lz if jz < 0 else lz
+                    jz -= ncz if jz >= ncz else -ncz
                 c = jx * ncz + jz
                 for s in range(start[c], start[c + 1]):
                     j = order[s]
@@ -121,39 +132,43 @@ def build_table(x, z, radius, x0, z0, cx, cz, ncx, ncz, lx, lz, px, pz,
                         continue
                     dx = x[i] - x[j]
                     dz = z[i] - z[j]
-                    if px:
-                        dx -= lx * round(dx / lx)
-                    if pz:
-                        dz -= lz * round(dz / lz)
+                    if shift_x != 0.0:
+                        dx -= shift_x
+                    if shift_z != 0.0:
+                        dz -= shift_z
                     if dx * dx + dz * dz < r2max:
                         if k < stride:
                             nbr[i, k] = j
                             dxs[i, k] = dx
                             dzs[i, k] = dz
                         k += 1
-        counts[i] = min(k, stride)
-        if k > worst:
-            worst = k
-    return worst
+        counts[i] = k
+    return np.max(counts) if n > 0 else 0
 
 
 class NeighbourTable:
-    """Reusable neighbour table that grows its stride when a particle overflows it."""
+    """Reusable neighbour table that grows its stride when a particle overflows it.
 
-    def __init__(self, n: int, stride: int = 32):
+    ``build`` is the compiled :func:`build_table` of the flavour in use (serial by
+    default); ``dtype`` the floating type of the stored dx, dz.
+    """
+
+    def __init__(self, n: int, stride: int = 32, build=None, dtype=np.float64):
         self.n = n
+        self.build = build_table if build is None else build
+        self.dtype = dtype
         self._alloc(stride)
 
     def _alloc(self, stride: int) -> None:
         self.stride = stride
         self.nbr = np.zeros((self.n, stride), np.int64)
-        self.dx = np.zeros((self.n, stride))
-        self.dz = np.zeros((self.n, stride))
+        self.dx = np.zeros((self.n, stride), self.dtype)
+        self.dz = np.zeros((self.n, stride), self.dtype)
         self.count = np.zeros(self.n, np.int64)
 
     def update(self, x, z, radius: float, grid: Grid) -> None:
         while True:
-            worst = build_table(
+            worst = self.build(
                 x, z, radius, grid.x0, grid.z0, grid.cx, grid.cz, grid.ncx, grid.ncz,
                 grid.lx, grid.lz, grid.periodic_x, grid.periodic_z,
                 self.nbr, self.dx, self.dz, self.count,

@@ -16,22 +16,24 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import prange
+
+from .compile import hot
 
 from .kernels import kernel_f, kernel_w
 
 
-@njit(cache=True)
+@hot
 def kernel_table(kernel, h, nbr, dxs, dzs, count, wk, fk):
     n = count.size
-    for i in range(n):
+    for i in prange(n):
         for k in range(count[i]):
             r = np.sqrt(dxs[i, k] ** 2 + dzs[i, k] ** 2)
             wk[i, k] = kernel_w(kernel, r, h)
             fk[i, k] = kernel_f(kernel, r, h)
 
 
-@njit(cache=True)
+@hot
 def renormalisation(nbr, dxs, dzs, count, fk, volume, include, min_det, bmat, det_a, ok):
     """Fill bmat[i] (2 x 2) = B_i for every particle i; det_a[i] = det(A_i).
 
@@ -40,7 +42,7 @@ def renormalisation(nbr, dxs, dzs, count, fk, volume, include, min_det, bmat, de
     ok[i] = 1 where B_i was used, 0 where the identity was substituted.
     """
     n = count.size
-    for i in range(n):
+    for i in prange(n):
         a00 = 0.0
         a01 = 0.0
         a11 = 0.0
@@ -71,11 +73,11 @@ def renormalisation(nbr, dxs, dzs, count, fk, volume, include, min_det, bmat, de
             ok[i] = 0
 
 
-@njit(cache=True)
+@hot
 def corrected_gradient(f, nbr, dxs, dzs, count, fk, volume, bmat, gx_out, gz_out):
     """sum_j V_j (f_j - f_i) B_i grad_i W_ij for every particle."""
     n = count.size
-    for i in range(n):
+    for i in prange(n):
         sx = 0.0
         sz = 0.0
         for k in range(count[i]):
@@ -87,11 +89,11 @@ def corrected_gradient(f, nbr, dxs, dzs, count, fk, volume, bmat, gx_out, gz_out
         gz_out[i] = bmat[i, 1, 0] * sx + bmat[i, 1, 1] * sz
 
 
-@njit(cache=True)
+@hot
 def standard_gradient(f, nbr, dxs, dzs, count, fk, volume, gx_out, gz_out):
     """sum_j V_j (f_j - f_i) grad_i W_ij (the uncorrected difference gradient)."""
     n = count.size
-    for i in range(n):
+    for i in prange(n):
         sx = 0.0
         sz = 0.0
         for k in range(count[i]):
@@ -103,12 +105,12 @@ def standard_gradient(f, nbr, dxs, dzs, count, fk, volume, gx_out, gz_out):
         gz_out[i] = sz
 
 
-@njit(cache=True)
+@hot
 def kernel_sums(nbr, count, wk, fk, dxs, dzs, volume, self_w, wsum, cgx, cgz):
     """Shepard sum sum_j V_j W_ij (self term included) and the concentration gradient
     grad C_i = sum_j V_j grad_i W_ij used by shifting and free-surface detection."""
     n = count.size
-    for i in range(n):
+    for i in prange(n):
         s = self_w * volume[i]
         gx = 0.0
         gz = 0.0
@@ -122,7 +124,7 @@ def kernel_sums(nbr, count, wk, fk, dxs, dzs, volume, self_w, wsum, cgx, cgz):
         cgz[i] = gz
 
 
-@njit(cache=True)
+@hot
 def laplacian_weights(nbr, dxs, dzs, count, fk, volume, include, h, out):
     """Per-particle coefficients g_i of the consistent Laplacian.
 
@@ -135,7 +137,7 @@ def laplacian_weights(nbr, dxs, dzs, count, fk, volume, include, h, out):
     exact for |r - r_i|^2. Where Q_i is singular, g_i = 0.
     """
     eta2 = 0.01 * h * h
-    for i in range(count.size):
+    for i in prange(count.size):
         q00 = 0.0
         q01 = 0.0
         q02 = 0.0

@@ -3,7 +3,11 @@
 Readable on purpose: each step is the paper's Table 2 in order (pressure from the
 EOS, B of eq. (4), forces, symplectic update), each stage a compiled function from
 the neighbouring modules. The loop over steps is Python; every loop over particles
-is compiled with numba.
+is compiled with numba. The compiled functions are called through ``self.k``, a
+:class:`.compile.Kernels` holding each by its name in the module that defines it
+(``self.k.interact`` is :func:`.forces.interact`, ``self.k.renormalisation``
+:func:`.operators.renormalisation`, ...): the serial reference by default, the same
+source compiled with ``parallel=True`` for ``backends.numba_parallel``.
 
 Problems with boundary particles (the wavemaker) add, each switched on only when the
 problem has what it needs, so a periodic all-fluid problem runs exactly as before:
@@ -39,7 +43,8 @@ import xarray as xr
 
 from harness.problem import FLUID, KIND_NAMES, PISTON, Problem
 
-from . import boundaries, eos, forces, integrator, operators, probes
+from . import boundaries, forces, integrator, probes
+from .compile import Kernels, reference_kernels
 from .kernels import KERNEL_IDS, SUPPORT, kernel_w
 from .neighbours import NeighbourTable, make_grid
 
@@ -74,9 +79,10 @@ class Diverged(Exception):
 
 @dataclass
 class Evaluation:
-    """Scratch arrays of one force evaluation."""
+    """Scratch arrays of one force evaluation (floating arrays of type ``dtype``)."""
 
     n: int
+    dtype: type = np.float64
     ax: np.ndarray = field(init=False)
     az: np.ndarray = field(init=False)
     drho: np.ndarray = field(init=False)
@@ -89,23 +95,31 @@ class Evaluation:
     cgz: np.ndarray = field(init=False)
 
     def __post_init__(self):
-        n = self.n
-        self.ax, self.az, self.drho, self.p = (np.zeros(n) for _ in range(4))
-        self.bmat = np.zeros((n, 2, 2))
+        n, f = self.n, self.dtype
+        self.ax, self.az, self.drho, self.p, self.mu = (np.zeros(n, f) for _ in range(5))
+        self.bmat = np.zeros((n, 2, 2), f)
         self.bmat[:, 0, 0] = self.bmat[:, 1, 1] = 1.0
-        self.det_a = np.ones(n)
+        self.det_a = np.ones(n, f)
         self.b_ok = np.zeros(n, np.uint8)
-        self.wsum, self.cgx, self.cgz = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.sgx, self.sgz = np.zeros(n), np.zeros(n)
-        self.lap_norm = np.zeros((n, 3))
-        self.gux, self.guz, self.gwx, self.gwz = (np.zeros(n) for _ in range(4))
+        self.wsum, self.cgx, self.cgz = (np.zeros(n, f) for _ in range(3))
+        self.sgx, self.sgz = np.zeros(n, f), np.zeros(n, f)
+        self.lap_norm = np.zeros((n, 3), f)
+        self.gux, self.guz, self.gwx, self.gwz = (np.zeros(n, f) for _ in range(4))
 
 
 class Simulation:
-    """State and settings of one run; :meth:`run` returns the snapshot Dataset."""
+    """State and settings of one run; :meth:`run` returns the snapshot Dataset.
 
-    def __init__(self, problem: Problem, progress=None):
+    ``kernels`` is the flavour of the compiled hot loops (:mod:`.compile`; default the
+    serial reference); ``dtype`` the floating type of every per-particle field but
+    the positions (which stay float64) and of the neighbour table's values.
+    """
+
+    def __init__(self, problem: Problem, progress=None, kernels: Kernels | None = None,
+                 dtype=np.float64):
         self.pb = problem
+        self.k = reference_kernels() if kernels is None else kernels
+        self.dtype = dtype
         sp = problem.spec.scheme_params
         self.sp = sp
         self.corrected = problem.spec.scheme == "corrected"
@@ -120,16 +134,20 @@ class Simulation:
         self.progress = progress
         n = problem.n
         self.x, self.z = problem.x.copy(), problem.z.copy()
-        self.u, self.w = problem.u.copy(), problem.w.copy()
-        self.rho = problem.rho.copy()
-        self.mass = problem.mass.copy()
+        self.u, self.w = problem.u.astype(dtype), problem.w.astype(dtype)
+        self.rho = problem.rho.astype(dtype)
+        self.mass = problem.mass.astype(dtype)
         self.kind = problem.kind.astype(np.int8)
+        #: problem index of each particle; the reference never reorders its particles,
+        #: a subclass may (backends.numba_parallel sorts them by cell)
+        self.index = np.arange(n)
         self.moves = (self.kind == FLUID).astype(np.uint8)
         self.include = np.ones(n, np.uint8)
-        self.table = NeighbourTable(n, stride=int(4.0 * (self.radius / problem.dp) ** 2) + 8)
+        self.table = NeighbourTable(n, stride=int(4.0 * (self.radius / problem.dp) ** 2) + 8,
+                                    build=self.k.build_table, dtype=dtype)
         self.wk = np.zeros_like(self.table.dx)
         self.fk = np.zeros_like(self.table.dx)
-        self.ev = Evaluation(n)
+        self.ev = Evaluation(n, dtype)
         self.corr = np.zeros(n, np.uint8)
         self.self_w = kernel_w(self.kernel, 0.0, self.h)
         self.times = PhaseTimes()
@@ -179,58 +197,59 @@ class Simulation:
         if self.wk.shape != tab.dx.shape:
             self.wk = np.zeros_like(tab.dx)
             self.fk = np.zeros_like(tab.dx)
-        operators.kernel_table(self.kernel, self.h, tab.nbr, tab.dx, tab.dz, tab.count,
-                               self.wk, self.fk)
+        self.k.kernel_table(self.kernel, self.h, tab.nbr, tab.dx, tab.dz, tab.count,
+                            self.wk, self.fk)
         t1 = time.perf_counter()
         volume = self.mass / rho
         if self.corrected:
             if self.has_bound:  # Table 2, steps 5-6: who stays in the neighbourhood
-                boundaries.include_mask(tab.nbr, tab.dx, tab.dz, tab.count, x, z, self.kind,
-                                        self.piston_back(t), self.piston is not None,
-                                        0.5 * pb.dp, self.include)
-            operators.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
-                                      self.include, self.sp["min_det"], ev.bmat, ev.det_a,
-                                      ev.b_ok)
+                self.k.include_mask(tab.nbr, tab.dx, tab.dz, tab.count, x, z, self.kind,
+                                    self.piston_back(t), self.piston is not None,
+                                    0.5 * pb.dp, self.include)
+            self.k.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
+                                   self.include, self.sp["min_det"], ev.bmat, ev.det_a,
+                                   ev.b_ok)
             self.corr[:] = ev.b_ok
         needs_sums = self.sp["shifting"] != 0.0
         if self.detect_fs:  # Table 2, step 4: eq. (19); step 7: standard operators there
-            boundaries.surface_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz,
-                                    volume, self.include, self.self_w, ev.wsum, ev.cgx, ev.cgz)
-            boundaries.free_surface_flags(self.kind, ev.det_a, ev.b_ok, ev.bmat, ev.wsum,
-                                          ev.cgx, ev.cgz, self.h, self.sp["fs_det_b"],
-                                          self.sp["fs_kernel_sum"], self.sp["fs_grad_sum"],
-                                          self.sp["fs_norm_b"], self.fs)
+            self.k.surface_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz,
+                                volume, self.include, self.self_w, ev.wsum, ev.cgx, ev.cgz)
+            self.k.free_surface_flags(self.kind, ev.det_a, ev.b_ok, ev.bmat, ev.wsum,
+                                      ev.cgx, ev.cgz, self.h, self.sp["fs_det_b"],
+                                      self.sp["fs_kernel_sum"], self.sp["fs_grad_sum"],
+                                      self.sp["fs_norm_b"], self.fs)
             self.corr[self.fs == 1] = 0
         elif needs_sums:
-            operators.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
-                                  self.self_w, ev.wsum, ev.cgx, ev.cgz)
+            self.k.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
+                               self.self_w, ev.wsum, ev.cgx, ev.cgz)
         laminar = self.visc in (forces.VISC_LAMINAR, forces.VISC_BOTH)
         if laminar and self.lap_form == 1:
-            operators.laplacian_weights(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
-                                        self.include, self.h, ev.lap_norm)
+            self.k.laplacian_weights(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
+                                     self.include, self.h, ev.lap_norm)
         if (laminar and self.lap_form == 1) or self.sp["shift_velocity"]:
             if not self.corrected:  # the velocity gradient needs B even in the standard scheme
-                operators.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
-                                          self.include, self.sp.get("min_det", 0.05), ev.bmat,
-                                          ev.det_a, ev.b_ok)
+                self.k.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
+                                       self.include, self.sp.get("min_det", 0.05), ev.bmat,
+                                       ev.det_a, ev.b_ok)
             for f, gx_, gz_ in ((u, ev.gux, ev.guz), (w, ev.gwx, ev.gwz)):
-                operators.corrected_gradient(f, tab.nbr, tab.dx, tab.dz, tab.count, self.fk,
-                                             volume, ev.bmat, gx_, gz_)
+                self.k.corrected_gradient(f, tab.nbr, tab.dx, tab.dz, tab.count, self.fk,
+                                          volume, ev.bmat, gx_, gz_)
         t2 = time.perf_counter()
-        eos.pressure(rho, pb.rho0, self.c0, self.gamma, self.sp["background_pressure"], ev.p)
+        self.k.pressure(rho, pb.rho0, self.c0, self.gamma, self.sp["background_pressure"], ev.p)
         if self.wall_eq18:  # Table 2, step 3
             a_piston = self.piston.acceleration(t) if self.piston is not None else 0.0
-            boundaries.wall_pressure(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk,
-                                     self.mass, rho, self.kind, self.include, self.nx_,
-                                     self.nz_, pb.gravity[0], pb.gravity[1], a_piston, self.h,
-                                     pb.rho0, self.sp["min_det"], WALL_DEN_MIN, ev.p,
-                                     self.wall_mode)
-        mu_max = forces.interact(
+            self.k.wall_pressure(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk,
+                                 self.mass, rho, self.kind, self.include, self.nx_,
+                                 self.nz_, pb.gravity[0], pb.gravity[1], a_piston, self.h,
+                                 pb.rho0, self.sp["min_det"], WALL_DEN_MIN, ev.p,
+                                 self.wall_mode)
+        mu_max = self.k.interact(
             tab.nbr, tab.dx, tab.dz, tab.count, self.fk, self.mass, rho, u, w, ev.p,
             self.kind, self.moves, self.corr, ev.bmat, self.include,
             self.h, self.c0, pb.rho0, self.gamma, self.sp["alpha"], pb.nu, self.visc,
             self.ddt, self.sp["ddt_coefficient"], pb.gravity[0], pb.gravity[1],
             self.lap_form, ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz, ev.ax, ev.az, ev.drho,
+            ev.mu,
         )
         if self.wall_eq18:  # wall density is not integrated: eq. (18) gives the pressure
             ev.drho[self.bound] = 0.0
@@ -253,7 +272,7 @@ class Simulation:
         ev = self.ev
         t = self.t
         mu_max = self.evaluate(self.x, self.z, self.u, self.w, self.rho, t)
-        a_max = integrator.max_acceleration(ev.ax, ev.az, self.moves)
+        a_max = self.k.max_acceleration(ev.ax, ev.az, self.moves)
         if self.sp["dt_fixed"] > 0.0:
             dt = self.sp["dt_fixed"]
         else:
@@ -263,8 +282,8 @@ class Simulation:
         t0 = time.perf_counter()
         xn, zn, un, wn, rhon = self.x, self.z, self.u, self.w, self.rho
         xh, zh, uh, wh, rhoh = xn.copy(), zn.copy(), un.copy(), wn.copy(), rhon.copy()
-        integrator.predictor(dt, xn, zn, un, wn, rhon, ev.ax, ev.az, ev.drho, self.moves,
-                             xh, zh, uh, wh, rhoh)
+        self.k.predictor(dt, xn, zn, un, wn, rhon, ev.ax, ev.az, ev.drho, self.moves,
+                         xh, zh, uh, wh, rhoh)
         if self.has_bound:
             self.boundary_state(xh, uh, rhoh, t + 0.5 * dt)
         self.wrap(xh, zh)
@@ -272,25 +291,25 @@ class Simulation:
         self.evaluate(xh, zh, uh, wh, rhoh, t + 0.5 * dt)
         t0 = time.perf_counter()
         x1, z1, u1, w1, rho1 = xn.copy(), zn.copy(), un.copy(), wn.copy(), rhon.copy()
-        integrator.corrector(dt, xn, zn, un, wn, rhon, rhoh, ev.ax, ev.az, ev.drho, self.moves,
-                             x1, z1, u1, w1, rho1)
+        self.k.corrector(dt, xn, zn, un, wn, rhon, rhoh, ev.ax, ev.az, ev.drho, self.moves,
+                         x1, z1, u1, w1, rho1)
         if self.sp["shifting"] != 0.0:
             if self.detect_fs:
                 # free surface: no shift at it, only along it next to it
-                boundaries.shifting_gradient(self.table.nbr, self.table.count, self.kind,
-                                             self.fs, ev.cgx, ev.cgz, ev.sgx, ev.sgz)
-                integrator.shift(dt, self.h, self.sp["shifting"], u1, w1, ev.sgx, ev.sgz,
-                                 self.moves, self.sp["shift_velocity"], ev.gux, ev.guz, ev.gwx,
-                                 ev.gwz, x1, z1)
+                self.k.shifting_gradient(self.table.nbr, self.table.count, self.kind,
+                                         self.fs, ev.cgx, ev.cgz, ev.sgx, ev.sgz)
+                self.k.shift(dt, self.h, self.sp["shifting"], u1, w1, ev.sgx, ev.sgz,
+                             self.moves, self.sp["shift_velocity"], ev.gux, ev.guz, ev.gwx,
+                             ev.gwz, x1, z1)
             else:
-                integrator.shift(dt, self.h, self.sp["shifting"], u1, w1, ev.cgx, ev.cgz,
-                                 self.moves, self.sp["shift_velocity"], ev.gux, ev.guz, ev.gwx,
-                                 ev.gwz, x1, z1)
+                self.k.shift(dt, self.h, self.sp["shifting"], u1, w1, ev.cgx, ev.cgz,
+                             self.moves, self.sp["shift_velocity"], ev.gux, ev.guz, ev.gwx,
+                             ev.gwz, x1, z1)
         if self.has_bound:
             self.boundary_state(x1, u1, rho1, t + dt)
         if self.pb.damping is not None:
             dz_ = self.pb.damping
-            boundaries.damp(dt, x1, u1, w1, self.kind, dz_.x0, dz_.x1, dz_.lam)
+            self.k.damp(dt, x1, u1, w1, self.kind, dz_.x0, dz_.x1, dz_.lam)
         self.wrap(x1, z1)
         self.x, self.z, self.u, self.w, self.rho = x1, z1, u1, w1, rho1
         self.times.integration += time.perf_counter() - t0
@@ -307,14 +326,14 @@ class Simulation:
             x[self.piston_mask] = self.piston_x0 + xp
             u[self.piston_mask] = up
         if not self.wall_eq18:
-            boundaries.clamp_density(rho, self.kind, self.pb.rho0)
+            self.k.clamp_density(rho, self.kind, self.pb.rho0)
 
     def wrap(self, x, z) -> None:
         d = self.pb.domain
         if d.periodic_x:
-            integrator.wrap(x, d.xmin, d.lx)
+            self.k.wrap(x, d.xmin, d.lx)
         if d.periodic_z:
-            integrator.wrap(z, d.zmin, d.lz)
+            self.k.wrap(z, d.zmin, d.lz)
 
     def check(self, t: float) -> None:
         if not (np.isfinite(self.x).all() and np.isfinite(self.z).all()
@@ -325,7 +344,8 @@ class Simulation:
             i = boundaries.outside(self.x, self.z, self.pb.domain)
             if i >= 0:
                 d = self.pb.domain
-                raise Diverged(t, f"{KIND_NAMES[int(self.kind[i])]} particle {i} left the "
+                raise Diverged(t, f"{KIND_NAMES[int(self.kind[i])]} particle "
+                                  f"{int(self.index[i])} left the "
                                   f"domain at (x, z) = ({self.x[i]:.4g}, {self.z[i]:.4g}); box "
                                   f"[{d.xmin:.4g}, {d.xmax:.4g}] x [{d.zmin:.4g}, {d.zmax:.4g}]")
         ratio = float(np.max(np.abs(self.rho / self.pb.rho0 - 1.0)))
@@ -334,14 +354,21 @@ class Simulation:
                               f"(limit max_density_ratio={self.sp['max_density_ratio']:g})")
 
     # -- the whole run --------------------------------------------------------
+    def in_problem_order(self, a: np.ndarray) -> np.ndarray:
+        """A new float64 (or integer) array of per-particle values in the problem's order."""
+        out = np.empty(a.shape, np.float64 if a.dtype.kind == "f" else a.dtype)
+        out[self.index] = a
+        return out
+
     def snapshot(self) -> dict[str, np.ndarray]:
         p = np.empty_like(self.rho)
-        eos.pressure(self.rho, self.pb.rho0, self.c0, self.gamma,
-                     self.sp["background_pressure"], p)
+        self.k.pressure(self.rho, self.pb.rho0, self.c0, self.gamma,
+                        self.sp["background_pressure"], p)
         if self.wall_eq18:  # boundary pressure of the last force evaluation, eq. (18)
             p[self.bound] = self.ev.p[self.bound]
-        return {"x": self.x.copy(), "z": self.z.copy(), "u": self.u.copy(),
-                "w": self.w.copy(), "p": p, "rho": self.rho.copy()}
+        return {name: self.in_problem_order(a) for name, a in (
+            ("x", self.x), ("z", self.z), ("u", self.u), ("w", self.w), ("p", p),
+            ("rho", self.rho))}
 
     def sample_probes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """u, w (at ``problem.probes``), eta (at ``problem.eta_probes``) and the flags."""
@@ -389,8 +416,15 @@ class Simulation:
             samples.append(self.sample_probes())
             sample_times.append(0.0)
             k_sample = 1
+        max_steps = int(self.sp.get("max_steps", 0))
         try:
             while t < spec.t_end - eps:
+                if max_steps and self.steps >= max_steps:
+                    # stopped by max_steps: end with a snapshot of the state reached
+                    if not taken or taken[-1] < t - eps:
+                        snaps.append(self.snapshot())
+                        taken.append(t)
+                    break
                 target = out_times[0] if out_times else spec.t_end
                 if k_sample < n_samples:
                     target = min(target, k_sample * interval)
@@ -438,7 +472,7 @@ class Simulation:
         for name in ("x", "z", "u", "w", "p", "rho"):
             arr = np.stack([s[name] for s in snaps]) if snaps else np.zeros((0, n))
             data[name] = (("snapshot_time", "particle"), arr)
-        data["kind"] = (("particle",), self.kind.copy())
+        data["kind"] = (("particle",), self.in_problem_order(self.kind))
         attrs = {
             "status": status,
             "reason": reason,

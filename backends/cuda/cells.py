@@ -1,0 +1,234 @@
+"""Cell lists built on the device, and the neighbour table they give.
+
+The same cell-linked lists as the reference (``backends/numba_ref/neighbours.py``):
+square cells no smaller than the support radius 2h, cell c = ix * ncz + iz, each
+particle scanning its 3 x 3 block of cells with periodic wrap. Here every stage is
+a kernel, one thread per particle (or per cell):
+
+1. :func:`cell_keys` -- the cell key of each particle and a histogram of keys
+   (atomic increments);
+2. :func:`exclusive_scan` -- cell_start[c] = number of particles in cells < c, by
+   one block: each thread sums a run of cells, the block scans the run totals in
+   shared memory (Hillis and Steele), each thread writes its run's offsets;
+3. :func:`scatter` -- a counting sort by key: particle i goes to the next free slot
+   of its cell (an atomic counter per cell);
+4. :func:`sort_cells` -- each cell's slots sorted by particle index (insertion
+   sort, a few particles per cell). The atomic scatter leaves them in arbitrary
+   order; sorted, the order is deterministic and the very one the reference's
+   serial counting sort produces, so every neighbour sum below adds its terms in
+   the reference's order;
+5. :func:`neighbours` -- the table nbr[k, i] (k-major, so that the threads of a warp
+   read consecutive addresses), count[i], and the largest count of a particle that
+   overflowed the stride in flags[1] (the host then grows the table and repeats
+   the step).
+
+Float arithmetic is in the dtype ``F`` the kernels are built for; constants are
+``F(...)`` so that float32 kernels never promote to float64.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+from numba import cuda
+import numpy as np
+
+
+def build(F, scan_threads: int):
+    """Compile (lazily) the cell-list kernels for float type ``F`` (np.float32/64)."""
+    i32 = numba.int32
+    HALF = F(0.5)
+
+    @cuda.jit(device=True, inline=True)
+    def minimum_image(d, length):
+        # positions are wrapped into [lo, lo + L), so |d| < L and the reference's
+        # d - L round(d / L) is d - L, d or d + L: the same values without a division
+        # (they differ only at |d| = L/2 exactly, beyond the support radius <= L/3)
+        if d > HALF * length:
+            return d - length
+        if d < -HALF * length:
+            return d + length
+        return d
+
+    @cuda.jit(device=True, inline=True)
+    def separation(xi, zi, xj, zj, lx, lz, px, pz):
+        """r_i - r_j, minimum image on periodic axes (as the reference)."""
+        dx = xi - xj
+        dz = zi - zj
+        if px:
+            dx = minimum_image(dx, lx)
+        if pz:
+            dz = minimum_image(dz, lz)
+        return dx, dz
+
+    @cuda.jit
+    def zero_cells(counts, fill):
+        c = cuda.grid(1)
+        if c < counts.size:
+            counts[c] = 0
+            fill[c] = 0
+
+    @cuda.jit
+    def cell_keys(x, z, x0, z0, cx, cz, ncx, ncz, cell_of, counts):
+        i = cuda.grid(1)
+        if i >= x.size:
+            return
+        ix = int(math.floor((x[i] - x0) / cx))
+        iz = int(math.floor((z[i] - z0) / cz))
+        ix = min(max(ix, 0), ncx - 1)  # outside the grid: clamped to the edge cells
+        iz = min(max(iz, 0), ncz - 1)
+        c = ix * ncz + iz
+        cell_of[i] = c
+        cuda.atomic.add(counts, c, 1)
+
+    @cuda.jit
+    def exclusive_scan(counts, start):
+        """start[c] = sum of counts[:c] for c <= ncell; launched as ONE block."""
+        t = cuda.threadIdx.x
+        nt = cuda.blockDim.x
+        n = counts.size
+        run = (n + nt - 1) // nt
+        lo = min(t * run, n)
+        hi = min(lo + run, n)
+        total = 0
+        for c in range(lo, hi):
+            total += counts[c]
+        sh = cuda.shared.array(scan_threads, i32)
+        sh[t] = total
+        cuda.syncthreads()
+        d = 1
+        while d < nt:  # inclusive scan of the run totals
+            v = sh[t - d] if t >= d else 0
+            cuda.syncthreads()
+            sh[t] += v
+            cuda.syncthreads()
+            d *= 2
+        offset = sh[t] - total
+        for c in range(lo, hi):
+            start[c] = offset
+            offset += counts[c]
+        if t == nt - 1:
+            start[n] = sh[t]
+
+    @cuda.jit
+    def scatter(cell_of, start, fill, order):
+        i = cuda.grid(1)
+        if i < cell_of.size:
+            c = cell_of[i]
+            slot = cuda.atomic.add(fill, c, 1)
+            order[start[c] + slot] = i
+
+    @cuda.jit
+    def sort_cells(start, order):
+        c = cuda.grid(1)
+        if c >= start.size - 1:
+            return
+        first = start[c]
+        for a in range(first + 1, start[c + 1]):
+            v = order[a]
+            b = a - 1
+            while b >= first and order[b] > v:
+                order[b + 1] = order[b]
+                b -= 1
+            order[b + 1] = v
+
+    @cuda.jit
+    def neighbours(x, z, cell_of, start, order, ncx, ncz, lx, lz, px, pz, r2max,
+                   nbr, count, flags):
+        i = cuda.grid(1)
+        if i >= x.size:
+            return
+        stride = nbr.shape[0]
+        ci = cell_of[i]
+        ix = ci // ncz
+        iz = ci - ix * ncz
+        xi = x[i]
+        zi = z[i]
+        k = 0
+        for ddx in range(-1, 2):
+            jx = ix + ddx
+            if px:
+                jx = (jx + ncx) % ncx
+            elif jx < 0 or jx >= ncx:
+                continue
+            for ddz in range(-1, 2):
+                jz = iz + ddz
+                if pz:
+                    jz = (jz + ncz) % ncz
+                elif jz < 0 or jz >= ncz:
+                    continue
+                c = jx * ncz + jz
+                for s in range(start[c], start[c + 1]):
+                    j = order[s]
+                    if j == i:
+                        continue
+                    dx, dz = separation(xi, zi, x[j], z[j], lx, lz, px, pz)
+                    if dx * dx + dz * dz < r2max:
+                        if k < stride:
+                            nbr[k, i] = j
+                        k += 1
+        count[i] = min(k, stride)
+        if k > stride:  # overflow: flags[1] = the largest count, the host regrows
+            cuda.atomic.max(flags, 1, k)
+
+    return dict(separation=separation, zero_cells=zero_cells, cell_keys=cell_keys,
+                exclusive_scan=exclusive_scan, scatter=scatter, sort_cells=sort_cells,
+                neighbours=neighbours)
+
+
+class CellGrid:
+    """Periodic cell grid over the domain (the reference's ``make_grid`` on a periodic
+    axis: n = floor(L / radius) >= 3 cells of size L / n)."""
+
+    def __init__(self, domain, radius: float):
+        if not (domain.periodic_x and domain.periodic_z):
+            raise ValueError("the cuda backend supports doubly periodic domains only")
+        self.x0, self.z0 = domain.xmin, domain.zmin
+        self.lx, self.lz = domain.lx, domain.lz
+        self.ncx = int(math.floor(self.lx / radius))
+        self.ncz = int(math.floor(self.lz / radius))
+        if min(self.ncx, self.ncz) < 3:
+            raise ValueError(f"periodic length {min(self.lx, self.lz):g} must hold at least 3 "
+                             f"cells of the kernel support {radius:g}")
+        self.cx, self.cz = self.lx / self.ncx, self.lz / self.ncz
+        self.ncell = self.ncx * self.ncz
+
+
+class NeighbourBuilder:
+    """Device arrays of the cell lists and the neighbour table, and the launches."""
+
+    def __init__(self, cuda, kernels, grid: CellGrid, n: int, stride: int, radius: float,
+                 F, threads: int, scan_threads: int):
+        self.cuda, self.k, self.g, self.n, self.F = cuda, kernels, grid, n, F
+        self.threads, self.scan_threads = threads, scan_threads
+        self.r2max = F(radius) * F(radius)
+        self.cell_of = cuda.device_array(n, np.int32)
+        self.order = cuda.device_array(n, np.int32)
+        self.counts = cuda.device_array(grid.ncell, np.int32)
+        self.fill = cuda.device_array(grid.ncell, np.int32)
+        self.start = cuda.device_array(grid.ncell + 1, np.int32)
+        self.count = cuda.device_array(n, np.int32)
+        self.alloc(stride)
+
+    def alloc(self, stride: int) -> None:
+        self.stride = stride
+        self.nbr = self.cuda.device_array((stride, self.n), np.int32)
+
+    def blocks(self, m: int) -> int:
+        return max(1, (m + self.threads - 1) // self.threads)
+
+    def build(self, x, z, flags) -> None:
+        """Cell lists and neighbour table for positions (x, z) (device arrays); a count
+        above the stride is recorded in flags[1] (atomic maximum)."""
+        g, k, F, t = self.g, self.k, self.F, self.threads
+        bc, bp = self.blocks(g.ncell + 1), self.blocks(self.n)
+        k["zero_cells"][bc, t](self.counts, self.fill)
+        k["cell_keys"][bp, t](x, z, F(g.x0), F(g.z0), F(g.cx), F(g.cz), g.ncx, g.ncz,
+                              self.cell_of, self.counts)
+        k["exclusive_scan"][1, self.scan_threads](self.counts, self.start)
+        k["scatter"][bp, t](self.cell_of, self.start, self.fill, self.order)
+        k["sort_cells"][bc, t](self.start, self.order)
+        k["neighbours"][bp, t](x, z, self.cell_of, self.start, self.order, g.ncx, g.ncz,
+                               F(g.lx), F(g.lz), True, True, self.r2max, self.nbr,
+                               self.count, flags)

@@ -1,0 +1,94 @@
+"""One Python source, two compiled flavours of every hot particle loop.
+
+Each hot function of this package is written once, with its outer loop over
+particles as ``numba.prange`` and no write to another particle's entry (gather
+only), so its iterations are independent. :func:`hot` compiles it for the
+reference, ``njit(cache=True)``: without ``parallel=True`` numba treats ``prange``
+exactly as ``range``, so the reference stays one thread, readable and bit-for-bit
+what a ``range`` loop gives. It also records the source, so that
+:func:`parallel_kernels` can compile the very same function with
+``njit(cache=True, parallel=True)`` for the multi-threaded backend
+(``backends.numba_parallel``): the equations exist once.
+
+Rules the hot functions keep so that both flavours agree: no scalar carried from
+one particle to the next (a maximum is written per particle into an array and
+reduced with ``np.max`` after the loop: exact in any order), and no write to
+``out[j]`` for a neighbour j. The counting sort of :func:`neighbours.bin_particles`
+is inherently serial and is compiled once, serially, for both.
+
+A :class:`Kernels` is a flat namespace of the compiled hot functions, by name;
+:class:`solver.Simulation` calls every hot loop through one.
+"""
+
+from __future__ import annotations
+
+import functools
+import types
+from typing import Callable
+
+from numba import njit
+
+#: hot function name -> its Python source function (filled at import by ``@hot``)
+_SOURCES: dict[str, types.FunctionType] = {}
+
+#: modules whose import registers every hot function
+_MODULES = ("boundaries", "eos", "forces", "integrator", "neighbours", "operators")
+
+
+def hot(f: types.FunctionType):
+    """Compile ``f`` serially for the reference and record it for the parallel flavour."""
+    if f.__name__ in _SOURCES and _SOURCES[f.__name__] is not f:
+        raise ValueError(f"two hot functions are called {f.__name__!r}")
+    _SOURCES[f.__name__] = f
+    return njit(cache=True)(f)
+
+
+class Kernels:
+    """The compiled hot functions of one flavour, as attributes (``k.interact(...)``)."""
+
+    def __init__(self, flavour: str, functions: dict[str, Callable]):
+        self.flavour = flavour
+        self.__dict__.update(functions)
+
+    def __repr__(self) -> str:
+        return f"<Kernels {self.flavour}: {len(self.__dict__) - 1} functions>"
+
+
+def _register_all() -> None:
+    import importlib
+
+    for m in _MODULES:
+        importlib.import_module(f"{__package__}.{m}")
+
+
+@functools.lru_cache(maxsize=1)
+def reference_kernels() -> Kernels:
+    """The reference flavour: the module-level dispatchers created by ``@hot``."""
+    import importlib
+
+    _register_all()
+    out = {}
+    for name, f in _SOURCES.items():
+        out[name] = getattr(importlib.import_module(f.__module__), name)
+    return Kernels("serial", out)
+
+
+def _parallel_copy(f: types.FunctionType) -> types.FunctionType:
+    """``f`` under its own qualified name, so numba's on-disk cache (keyed by the
+    qualified name, not by the ``parallel`` flag) keeps the two flavours apart."""
+    g = types.FunctionType(f.__code__, f.__globals__, f.__name__, f.__defaults__,
+                           f.__closure__)
+    g.__qualname__ = f"{f.__qualname__}__parallel"
+    g.__module__ = f.__module__
+    g.__doc__ = f.__doc__
+    g.__kwdefaults__ = f.__kwdefaults__
+    return g
+
+
+@functools.lru_cache(maxsize=1)
+def parallel_kernels() -> Kernels:
+    """The multi-threaded flavour: each hot source compiled with ``parallel=True``
+    (lazily: numba compiles on first call, or loads its cache)."""
+    _register_all()
+    return Kernels("parallel", {name: njit(cache=True, parallel=True)(_parallel_copy(f))
+                                for name, f in _SOURCES.items()})

@@ -1,0 +1,88 @@
+"""Cross-backend verification: numba_parallel against the reference.
+
+Both cases and both schemes, 100 fixed time steps each (a few seconds per case on
+these tiny problems once numba's cache is warm). float64 must agree to 1e-10
+relative. float32 (particle fields and neighbour table in single precision,
+positions in float64) is held to FLOAT32_TOL: the largest difference measured
+after 100 steps was 1.5e-3, for the wavemaker velocity, whose maximum is still
+small while the piston ramps up (1e-7 relative or less for positions and density).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from harness import storage
+from harness.cli import main
+from harness.crosscheck import crosscheck, parse_backends
+from harness.errors import CapabilityError, SpecError
+from harness.runner import run_spec
+from harness.spec import make_spec
+
+STEPS = 100
+FLOAT32_TOL = 5e-3
+TINY_FLUME = {"flume_length": 3.0, "probe_x": 1.5}
+CASES = {
+    "taylor_green": {"nx": 16},
+    "wavemaker": {"dp": 0.1, "params": TINY_FLUME},
+}
+
+
+@pytest.mark.parametrize("scheme", ["standard", "corrected"])
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_parallel_backend_agrees_with_the_reference(tmp_path, case, scheme):
+    kw = dict(CASES[case])
+    res = crosscheck(case, "numba,numba_parallel,numba_parallel:float32", STEPS,
+                     scheme=scheme, out=tmp_path, **kw)
+    ds = res.dataset
+    assert res.ok, res.failures
+    assert (ds["steps"].values == STEPS).all()
+    assert len(set(ds["t_reached"].values.tolist())) == 1
+    f64 = ds["rel_diff"].sel(backend="numba_parallel:float64")
+    f32 = ds["rel_diff"].sel(backend="numba_parallel:float32")
+    assert float(f64.max()) <= 1e-10, f64.values
+    assert float(f32.max()) <= FLOAT32_TOL, f32.values
+    assert float(f32.max()) > 0.0  # single precision really ran
+    # the file is a readable crosscheck result
+    back = storage.open_result(res.path, "crosscheck")
+    np.testing.assert_array_equal(back["rel_diff"].values, ds["rel_diff"].values)
+
+
+def test_cli_exit_status_and_table(tmp_path, capsys):
+    args = ["crosscheck", "taylor_green", "--backends", "numba,numba_parallel:float32",
+            "--steps", "5", "--nx", "16", "--out", str(tmp_path)]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "numba_parallel:float32" in out and "(ref)" in out
+    # a float32 backend cannot meet a float64 tolerance: exit 1, one line per failure
+    assert main(args + ["--tol32", "1e-12"]) == 1
+    err = capsys.readouterr().err
+    assert "numba_parallel:float32" in err and "limit 1e-12" in err
+
+
+def test_reference_refuses_float32():
+    spec = make_spec("taylor_green", nx=16, t_end=0.01, overrides={"precision": "float32"})
+    with pytest.raises(CapabilityError, match="precision 'float32'"):
+        run_spec(spec, "numba")
+
+
+def test_backend_list_is_checked():
+    with pytest.raises(SpecError, match="at least two"):
+        parse_backends("numba", "float64")
+    with pytest.raises(SpecError, match="twice"):
+        parse_backends("numba,numba", "float64")
+    with pytest.raises(SpecError, match="precision"):
+        parse_backends("numba,numba_parallel:float16", "float64")
+    assert [e.label for e in parse_backends("numba, numba_parallel:float32", "float64")] == [
+        "numba:float64", "numba_parallel:float32"]
+
+
+def test_max_steps_stops_the_run_with_a_snapshot():
+    spec = make_spec("taylor_green", nx=16, t_end=1.0, output_times=[0.0, 1.0],
+                     overrides={"max_steps": 7, "dt_fixed": 1e-3})
+    res = run_spec(spec, "numba")
+    assert res.status == "ok"
+    assert res.attrs["steps"] == 7
+    times = res.tree["snapshot_time"].values
+    np.testing.assert_allclose(times, [0.0, 7e-3], rtol=1e-12)

@@ -1,0 +1,96 @@
+"""The numba_parallel backend: registration, one source with the reference, sorting."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import pytest
+
+from backends.numba_parallel.solver import SortedSimulation
+from backends.numba_ref import compile as flavours
+from backends.numba_ref.solver import Simulation
+from harness.cases import get_case
+from harness.registry import get_backend, list_backends
+from harness.runner import run_spec
+from harness.spec import make_spec
+
+TINY_FLUME = {"flume_length": 2.0, "probe_x": 1.0}
+
+
+def test_registered_with_float32_and_available():
+    be = get_backend("numba_parallel")
+    assert "numba_parallel" in list_backends()
+    assert be.available()[0]
+    assert {"float32", "float64"} <= be.capabilities.precisions
+    assert be.capabilities.cases == get_backend("numba").capabilities.cases
+
+
+def test_both_flavours_come_from_the_same_python_source():
+    ref, par = flavours.reference_kernels(), flavours.parallel_kernels()
+    names = {n for n in vars(ref) if n != "flavour"}
+    assert names == {n for n in vars(par) if n != "flavour"}
+    assert {"build_table", "interact", "renormalisation", "predictor"} <= names
+    for n in names:
+        a, b = getattr(ref, n), getattr(par, n)
+        assert a.py_func.__code__ is b.py_func.__code__, n
+        assert not a.targetoptions.get("parallel") and b.targetoptions.get("parallel"), n
+        # distinct names keep numba's on-disk caches of the two flavours apart
+        assert a.py_func.__qualname__ != b.py_func.__qualname__
+
+
+def test_unsorted_parallel_flavour_is_bit_identical_to_the_reference():
+    spec = make_spec("taylor_green", "corrected", nx=16, t_end=1.0)
+    pb = get_case("taylor_green").build(spec)
+    a = Simulation(pb)
+    b = Simulation(pb, kernels=flavours.parallel_kernels())
+    for _ in range(10):
+        a.step(1.0)
+        b.step(1.0)
+    for f in ("x", "z", "u", "w", "rho"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+
+
+@pytest.mark.parametrize("scheme", ["standard", "corrected"])
+def test_sorting_permutes_every_field_and_outputs_in_problem_order(scheme):
+    spec = make_spec("wavemaker", scheme, dp=0.1, t_end=1.0, overrides=TINY_FLUME)
+    pb = get_case("wavemaker").build(spec)
+    sim = SortedSimulation(pb, sort_every=1)
+    # scramble first, so the sort has real work to do
+    rng = np.random.default_rng(1)
+    perm = rng.permutation(pb.n)
+    full_x0 = np.zeros(pb.n)
+    full_x0[sim.piston_mask] = sim.piston_x0
+    for name in ("x", "z", "u", "w", "rho", "mass", "kind", "moves", "bound", "piston_mask",
+                 "index"):
+        setattr(sim, name, getattr(sim, name)[perm])
+    if hasattr(sim, "nx_"):
+        sim.nx_, sim.nz_ = sim.nx_[perm], sim.nz_[perm]
+    sim.piston_x0 = full_x0[perm][sim.piston_mask]
+    sim.sort_by_cell()
+    assert sorted(sim.index.tolist()) == list(range(pb.n))
+    snap = sim.snapshot()
+    np.testing.assert_array_equal(snap["x"], pb.x)
+    np.testing.assert_array_equal(snap["z"], pb.z)
+    np.testing.assert_array_equal(sim.in_problem_order(sim.kind), pb.kind)
+    np.testing.assert_array_equal(sim.in_problem_order(sim.mass), pb.mass)
+    # piston offsets follow the piston particles' new order
+    np.testing.assert_allclose(sim.x[sim.piston_mask] - sim.piston_x0, sim.piston.position(0.0),
+                               atol=1e-12)
+    # cell order: the cell index never decreases along the new numbering
+    from backends.numba_ref.neighbours import bin_particles, make_grid
+
+    g = make_grid(pb.domain, sim.radius, sim.x, sim.z)
+    cell, _, _ = bin_particles(sim.x, sim.z, g.x0, g.z0, g.cx, g.cz, g.ncx, g.ncz)
+    assert (np.diff(cell) >= 0).all()
+
+
+def test_run_reports_threads_sorts_and_precision():
+    spec = make_spec("taylor_green", nx=16, t_end=1.0,
+                     overrides={"max_steps": 12, "threads": 1, "sort_every": 5,
+                                "precision": "float32"})
+    res = run_spec(spec, "numba_parallel")
+    assert res.status == "ok"
+    a = res.attrs
+    assert a["threads"] == 1 and a["sorts"] == 3 and a["precision"] == "float32"
+    assert res.tree["x"].dtype == np.float64  # stored in float64 whatever the precision
+    assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS  # restored

@@ -1,0 +1,72 @@
+"""``sph-harness perf``: the perf file's layout, its plots, and the report reading it."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from harness import storage
+from harness.cli import main
+from harness.errors import SpecError
+from harness.perf import PHASES, parse_sizes, perf
+
+
+def test_parse_sizes():
+    assert parse_sizes("64,128") == ("nx", [64, 128])
+    assert parse_sizes("0.04, 0.02") == ("dp", [0.04, 0.02])
+    with pytest.raises(SpecError):
+        parse_sizes("")
+
+
+def test_perf_file_plots_and_report(tmp_path):
+    res = perf("taylor_green", "numba,numba_parallel", "8,12", schemes="standard,corrected",
+               steps=3, out=tmp_path)
+    ds = res.dataset
+    assert dict(ds.sizes) == {"backend": 2, "scheme": 2, "size": 2}
+    assert (ds["status"].values == "ok").all()
+    assert (ds["steps"].values == 3).all()
+    n = ds["n_particles"].sel(backend="numba", scheme="standard").values
+    assert n.tolist() == [64, 144]
+    assert (ds["throughput"].values > 0).all()
+    np.testing.assert_allclose(ds["throughput"].values,
+                               ds["n_particles"].values / ds["time_per_step"].values)
+    for p in PHASES:  # the phases are parts of the time per step
+        assert (ds[f"time_{p}"].values >= 0).all()
+    parts = sum(ds[f"time_{p}"] for p in PHASES) + ds["time_other"]
+    np.testing.assert_allclose(parts.values, ds["time_per_step"].values, rtol=1e-9)
+    assert (ds["peak_memory"].values > 0).all()
+    assert np.isfinite(ds["cost_exponent"].values).all()
+    np.testing.assert_allclose(ds["speedup"].sel(backend="numba").values, 1.0)
+    assert ds["threads"].sel(backend="numba").values.max() == 1
+    # the file, the plots and the report
+    back = storage.open_result(res.path, "perf")
+    assert set(back["backend"].values) == {"numba", "numba_parallel"}
+    assert len(res.figures) == 2 and all(f.stat().st_size > 1000 for f in res.figures)
+    from harness.report import build_report
+
+    html = build_report([res.path], tmp_path / "report").html.read_text()
+    assert "Throughput per backend and scheme" in html  # the report's perf table
+    assert "numba_parallel" in html
+
+
+def test_cli_json(tmp_path, capsys):
+    rc = main(["perf", "taylor_green", "--backends", "numba", "--sizes", "8", "--steps", "2",
+               "--out", str(tmp_path), "--no-plots", "--json", "--quiet"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    (pt,) = out["points"]
+    assert pt["backend"] == "numba" and pt["n_particles"] == 64 and pt["throughput"] > 0
+    assert out["figures"] == []
+    assert out["cost_exponent"]["numba/standard"] is None or math.isnan(
+        out["cost_exponent"]["numba/standard"])
+
+
+def test_refuses_a_precision_the_backend_lacks(tmp_path):
+    from harness.errors import CapabilityError
+
+    with pytest.raises(CapabilityError):
+        perf("taylor_green", "numba", "8", steps=1, params={"precision": "float32"},
+             out=tmp_path)
