@@ -26,6 +26,7 @@ writes, under ``out``:
 from __future__ import annotations
 
 import hashlib
+import io
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -117,7 +118,7 @@ def comparison_dataset(labels: Sequence[str], runs: dict[str, list[RunResult]],
         if len(got) != len(dps) or not np.allclose(got, dps, rtol=1e-12, atol=0):
             raise SpecError(f"variant '{lab}' has resolutions {got}, not {dps}")
     dp = np.array(dps, float)
-    nv, nd = len(labels), len(dp)
+    nd = len(dp)
 
     def grid(fn, dtype=float):
         return np.array([[fn(r) for r in ordered[lab]] for lab in labels], dtype=dtype)
@@ -319,31 +320,11 @@ def plot_comparison(ds: xr.Dataset, out_dir, stem: str) -> list[Path]:
             ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
         path = Path(out_dir) / f"{stem}_{n}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
-        _save_atomic(fig, path)
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=110, format="png")
+        storage.write_bytes_atomic(path, buf.getvalue(), fsync=False)
         paths.append(path)
     return paths
-
-
-def _save_atomic(fig, path: Path) -> None:
-    """Save a figure as PNG through a unique temporary file and a rename (concurrent
-    writers of the same figure never see a partial file)."""
-    import os
-    import tempfile
-
-    from .storage import _umask
-
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, dpi=110, format="png")
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def comparison_stem(case: str, backend: str, hashes: Sequence[str]) -> str:

@@ -64,7 +64,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import traceback
 from concurrent import futures as _cf
 from dataclasses import dataclass
@@ -211,21 +210,7 @@ def _as_task(t) -> Task:
 # --------------------------------------------------------------------------
 
 def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o666 & ~storage._umask())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    storage.write_bytes_atomic(path, text)
 
 
 def _index_path(out_dir: Path, key: RunKey) -> Path:

@@ -33,7 +33,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -1388,21 +1387,6 @@ def _render_md(title: str, subtitle: str, sections: list[_Section]) -> str:
     return "\n".join(parts)
 
 
-def _write_atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
 _FIG_NAME = re.compile(r"^fig\d{2,}_[a-z0-9-]+\.png$")
 
 
@@ -1491,7 +1475,7 @@ def build_report(paths: Iterable[str | os.PathLike[str]], out_dir: str | os.Path
                 f"{now} by sph-harness {__version__}.")
     html_path = out / "index.html"
     md_path = out / "summary.md"
-    _write_atomic_text(html_path, _render_html(title, subtitle, sections))
-    _write_atomic_text(md_path, _render_md(title, subtitle, sections))
+    storage.write_bytes_atomic(html_path, _render_html(title, subtitle, sections), fsync=False)
+    storage.write_bytes_atomic(md_path, _render_md(title, subtitle, sections), fsync=False)
     return ReportResult(html=html_path, markdown=md_path, figures=tuple(fig_paths),
                         inputs=tuple(files), notes=tuple(b.notes))

@@ -42,6 +42,7 @@ __all__ = [
     "KINDS",
     "netcdf_attrs",
     "write_atomic",
+    "write_bytes_atomic",
     "write_result",
     "write_run",
     "write_study",
@@ -216,6 +217,33 @@ def _fsync_dir(directory: Path) -> None:
 
 def _one_line(text: object) -> str:
     return " ".join(str(text).split())
+
+
+def write_bytes_atomic(path: str | os.PathLike[str], data: bytes | str, *,
+                       fsync: bool = True) -> Path:
+    """Write ``data`` (bytes, or text as UTF-8) to ``path`` through a unique temporary
+    file in the same folder and a rename: a reader or a concurrent writer never sees
+    a partial file, and a failure leaves neither a partial target nor a temporary."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(data, str):
+        data = data.encode("utf-8")
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            if fsync:
+                fh.flush()
+                os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, target)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    return target
 
 
 def write_atomic(obj: xr.Dataset | xr.DataTree, path: str | os.PathLike[str]) -> Path:
