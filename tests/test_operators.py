@@ -50,9 +50,13 @@ class Cloud:
         return gx, gz
 
     def standard(self, f):
+        """The uncorrected difference gradient: the same operator with B_i = I."""
         t = self.tab
         gx, gz = np.zeros(self.n), np.zeros(self.n)
-        operators.standard_gradient(f, t.nbr, t.dx, t.dz, t.count, self.fk, self.volume, gx, gz)
+        eye = np.zeros((self.n, 2, 2))
+        eye[:, 0, 0] = eye[:, 1, 1] = 1.0
+        operators.corrected_gradient(f, t.nbr, t.dx, t.dz, t.count, self.fk, self.volume,
+                                     eye, gx, gz)
         return gx, gz
 
     def unwrapped(self):

@@ -10,7 +10,8 @@
   particles) B_i is set to the identity and the particle is flagged, so it falls
   back to the standard operator rather than amplifying noise.
 * :func:`corrected_gradient` is sum_j V_j (f_j - f_i) B_i grad_i W_ij, exact for a
-  linear f wherever B_i is used (the property the tests check).
+  linear f wherever B_i is used (the property the tests check); with B_i = I it is
+  the standard (uncorrected) difference gradient.
 """
 
 from __future__ import annotations
@@ -87,22 +88,6 @@ def corrected_gradient(f, nbr, dxs, dzs, count, fk, volume, bmat, gx_out, gz_out
             sz += c * dzs[i, k]
         gx_out[i] = bmat[i, 0, 0] * sx + bmat[i, 0, 1] * sz
         gz_out[i] = bmat[i, 1, 0] * sx + bmat[i, 1, 1] * sz
-
-
-@hot
-def standard_gradient(f, nbr, dxs, dzs, count, fk, volume, gx_out, gz_out):
-    """sum_j V_j (f_j - f_i) grad_i W_ij (the uncorrected difference gradient)."""
-    n = count.size
-    for i in prange(n):
-        sx = 0.0
-        sz = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            c = volume[j] * (f[j] - f[i]) * fk[i, k]
-            sx += c * dxs[i, k]
-            sz += c * dzs[i, k]
-        gx_out[i] = sx
-        gz_out[i] = sz
 
 
 @hot
