@@ -112,7 +112,7 @@ def _progress_factory(args):
     def make(spec):
         bar = tqdm(total=spec.t_end, unit="s", desc=f"{spec.case} dp={spec.dp:g}",
                    file=sys.stderr, bar_format="{l_bar}{bar}| t={n:.3f}/{total:.3f} s "
-                   "[{elapsed}<{remaining}, {postfix}]", leave=False)
+                   "[{elapsed}<{remaining}{postfix}]", leave=False)
         state = {"steps": 0}
 
         def update(t, steps):
