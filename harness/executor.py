@@ -381,7 +381,20 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
-class InProcessExecutor:
+class _Closing:
+    """Context-manager support shared by the executors: ``with`` closes them."""
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class InProcessExecutor(_Closing):
     """One run after the other in this process (the default; shows progress bars)."""
 
     name = "in-process"
@@ -395,14 +408,6 @@ class InProcessExecutor:
                 if progress is not None and hasattr(progress, "close"):
                     progress.close()
 
-    def close(self) -> None:
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def _worker_init() -> None:  # pragma: no cover - runs in the worker processes
@@ -413,7 +418,7 @@ def _worker_init() -> None:  # pragma: no cover - runs in the worker processes
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-class ProcessPoolExecutor:
+class ProcessPoolExecutor(_Closing):
     """A local pool of ``jobs`` worker processes (spawn start method)."""
 
     def __init__(self, jobs: int):
@@ -453,17 +458,9 @@ class ProcessPoolExecutor:
                         pass
             pool.shutdown(wait=True, cancel_futures=True)
 
-    def close(self) -> None:
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
-class DaskExecutor:
+class DaskExecutor(_Closing):
     """Runs on a Dask distributed cluster.
 
     ``address`` is a scheduler address (``tcp://host:8786``), ``"local"`` (a
@@ -537,11 +534,6 @@ class DaskExecutor:
                 pass
         self._owned = []
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def make_executor(jobs: int | None = None, dask: str | None = None) -> Executor:
