@@ -221,7 +221,8 @@ def cmd_run(args) -> int:
     factory = _progress_factory(args)
     progress = factory(spec) if factory else None
     try:
-        res = run_spec(spec, args.backend, args.out, progress=progress)
+        res = run_spec(spec, args.backend, args.out, progress=progress,
+                       resume_from=args.resume_from, checkpoint_every=args.checkpoint_every)
     finally:
         if progress is not None:
             progress.close()
@@ -410,6 +411,13 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--json", action="store_true")
     pp.set_defaults(func=cmd_params)
     r = sub.add_parser("run", parents=[_common(False)], help="run one simulation")
+    r.add_argument("--resume-from", type=Path, default=None, metavar="FILE",
+                   help="continue from a checkpoint or a finished run file whose spec differs "
+                        "only in --t-end, snapshot times or the error-norm window")
+    r.add_argument("--checkpoint-every", type=float, default=600.0, metavar="SECONDS",
+                   help="save the run's state beside its file every SECONDS of wall time and "
+                        "on Ctrl-C; rerunning the same command resumes it (0: never; "
+                        "default 600)")
     r.set_defaults(func=cmd_run)
     v = sub.add_parser("verify", parents=[_common(True), _executor_options()],
                        help="convergence study over several resolutions")

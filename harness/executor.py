@@ -353,7 +353,9 @@ def execute_task(task: Task, out_dir: str | None = None,
                 f"worker environment differs from the submitter's: backend "
                 f"{task.backend} {mine.backend_version} / harness {mine.harness_version} "
                 f"here, {key.backend_version} / {key.harness_version} expected")
-        res = run_spec(task.spec, task.backend, None, progress=progress)
+        ckpt = (None if out_dir is None
+                else Path(out_dir) / "checkpoints" / f"{key.id}.ckpt.nc")
+        res = run_spec(task.spec, task.backend, None, progress=progress, checkpoint_path=ckpt)
     except (KeyboardInterrupt, SystemExit):
         raise
     except Exception as exc:  # noqa: BLE001

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -138,6 +138,10 @@ class Problem:
     attrs: dict = field(default_factory=dict)
     #: optional hook the backend calls as progress(t, steps) after each step
     progress: Callable[[float, int], None] | None = None
+    #: a state to continue from (harness.checkpoint.RunState), for backends that can
+    resume: Any = None
+    #: where to save the state every so often (harness.checkpoint.Checkpointer)
+    checkpoint: Any = None
 
     @property
     def n(self) -> int:

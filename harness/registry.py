@@ -91,6 +91,9 @@ class Backend:
     version: ClassVar[str] = "0"
     description: ClassVar[str] = ""
     capabilities: ClassVar[Capabilities] = Capabilities()
+    #: whether run() honours ``problem.resume`` and ``problem.checkpoint``
+    #: (:mod:`harness.checkpoint`); the harness neither saves nor resumes otherwise
+    resumable: ClassVar[bool] = False
 
     def available(self) -> tuple[bool, str]:
         """``(True, "")`` when usable here, else ``(False, reason)``."""

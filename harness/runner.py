@@ -14,6 +14,7 @@ import datetime as dt
 import math
 import time
 import traceback
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -21,7 +22,7 @@ from typing import Callable
 import numpy as np
 import xarray as xr
 
-from . import metrics, storage
+from . import checkpoint, metrics, storage
 from .cases import get_case
 from .errors import HarnessError
 from .problem import KIND_NAMES, Problem
@@ -139,17 +140,60 @@ def final_norms(tree: xr.DataTree) -> dict[str, float]:
     return out
 
 
+#: wall seconds between two checkpoints of a run that has somewhere to keep them
+CHECKPOINT_EVERY = 600.0
+
+
+def _resume_state(spec, backend, be, resume_from, ckpt_path):
+    """The state to continue from: ``resume_from`` (must fit) or this run's own checkpoint."""
+    if resume_from is not None:
+        if not be.resumable:
+            raise HarnessError(f"backend '{backend}' cannot resume a run (no checkpoint support)")
+        return checkpoint.check_resumable(checkpoint.read(resume_from), spec, backend,
+                                          be.version, str(resume_from))
+    if ckpt_path is not None and be.resumable and Path(ckpt_path).exists():
+        try:
+            return checkpoint.check_resumable(checkpoint.read(ckpt_path), spec, backend,
+                                              be.version, str(ckpt_path))
+        except HarnessError as exc:  # a stale or broken checkpoint: start afresh, say so
+            warnings.warn(f"ignoring checkpoint {exc}", stacklevel=3)
+    return None
+
+
 def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None = None,
-             progress: Callable[[float, int], None] | None = None) -> RunResult:
-    """Run ``spec`` on ``backend``; write the run file under ``out_dir`` if given."""
+             progress: Callable[[float, int], None] | None = None, *,
+             resume_from: str | Path | None = None, checkpoint_path: str | Path | None = None,
+             checkpoint_every: float = CHECKPOINT_EVERY) -> RunResult:
+    """Run ``spec`` on ``backend``; write the run file under ``out_dir`` if given.
+
+    A run with somewhere to keep a checkpoint (``checkpoint_path``, or beside the run
+    file under ``out_dir``) saves its state every ``checkpoint_every`` wall seconds
+    (0: never) and on Ctrl-C, continues from that checkpoint when started again with
+    the same spec, and removes it once the run file is written. ``resume_from`` (a
+    checkpoint or a finished run file) continues a run whose spec differs from this
+    one only in its end time, snapshot times or error-norm window
+    (:func:`harness.checkpoint.check_resumable`), e.g. to extend t = 10 s to 15 s.
+    """
     be = get_backend(backend)
     ok, why = be.available()
     if not ok:
         raise HarnessError(f"backend '{backend}' is not available here: {why}")
     be.check(spec)
+    if checkpoint_path is None and out_dir is not None:
+        checkpoint_path = checkpoint.path_for(storage.run_path(
+            out_dir, spec.case, spec.scheme, spec.dp, backend, spec.content_hash()))
+    resume = _resume_state(spec, backend, be, resume_from, checkpoint_path)
     case = get_case(spec.case)
     problem: Problem = case.build(spec)
     problem.progress = progress
+    problem.resume = resume
+    if checkpoint_path is not None and be.resumable and checkpoint_every > 0:
+        ck_file = Path(checkpoint_path)
+
+        def save(state, _path=ck_file):
+            _path.parent.mkdir(parents=True, exist_ok=True)
+            checkpoint.write(_path, state, spec, backend, be.version)
+        problem.checkpoint = checkpoint.Checkpointer(save, float(checkpoint_every))
     prov = collect()
     started = dt.datetime.now(dt.timezone.utc)
     t0 = time.perf_counter()
@@ -176,6 +220,7 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
         status, reason = "diverged", "non-finite values in the stored fields"
 
     steps = int(ds.attrs.get("steps", 0))
+    new_steps = steps - int(ds.attrs.get("resumed_steps", 0))
     attrs = {
         "title": f"sph-harness run: {spec.case} / {spec.scheme} on {backend}",
         "Conventions": "CF-1.8",
@@ -194,7 +239,8 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
         "n_piston": problem.count(2),
         "steps": steps,
         "wall_time": wall,
-        "throughput": problem.n * steps / wall if wall > 0 else math.nan,
+        "wall_time_total": wall + float(ds.attrs.get("wall_time_before", 0.0)),
+        "throughput": problem.n * new_steps / wall if wall > 0 else math.nan,
         "throughput_units": "particle-steps per second",
         "backend": backend,
         "backend_version": be.version,
@@ -227,4 +273,6 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
         path = storage.run_path(out_dir, spec.case, spec.scheme, spec.dp, backend,
                                 spec.content_hash())
         storage.write_run(tree, path)
+    if checkpoint_path is not None and Path(checkpoint_path).exists():
+        Path(checkpoint_path).unlink()  # the run file now holds everything it held
     return RunResult(spec, backend, tree, path, status, reason, final_norms(tree))

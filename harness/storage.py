@@ -1,9 +1,10 @@
 """Reading and writing the harness's netCDF result files.
 
-Every file the harness writes is one of four kinds -- ``run`` (one simulation,
+Every file the harness writes is one of these kinds -- ``run`` (one simulation,
 an :class:`xarray.DataTree` whose root holds the particle snapshots and whose
-optional child group ``probes`` holds the probe time series), ``study``,
-``comparison`` and ``perf`` (each a flat :class:`xarray.Dataset`) -- and carries
+optional child group ``probes`` holds the probe time series), ``checkpoint`` (the
+state of a run part-way, a DataTree, :mod:`harness.checkpoint`), ``study``,
+``comparison``, ``perf`` and ``crosscheck`` (each a flat :class:`xarray.Dataset`) -- and carries
 two global attributes that say so: ``sph_harness_kind`` and
 ``sph_harness_schema`` (an int, :data:`SCHEMA_VERSION`).
 
@@ -54,8 +55,10 @@ __all__ = [
 #: Version of the result layout this harness writes and the newest it reads.
 SCHEMA_VERSION = 1
 KIND_ATTR = "sph_harness_kind"
+#: kinds stored as a DataTree (groups); the others are flat Datasets
+TREE_KINDS = ("run", "checkpoint")
 SCHEMA_ATTR = "sph_harness_schema"
-KINDS: tuple[str, ...] = ("run", "study", "comparison", "perf", "crosscheck")
+KINDS: tuple[str, ...] = ("run", "study", "comparison", "perf", "crosscheck", "checkpoint")
 
 _ENGINE = "netcdf4"
 _INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
@@ -341,7 +344,7 @@ def write_result(obj: xr.Dataset | xr.DataTree, path: str | os.PathLike[str], ki
         raise StorageError(
             f"cannot write {path}: unknown result kind {kind!r} (expected one of {', '.join(KINDS)})"
         )
-    if kind != "run" and isinstance(obj, xr.DataTree):
+    if kind not in TREE_KINDS and isinstance(obj, xr.DataTree):
         raise StorageError(
             f"cannot write {path}: a {kind} file is a flat xarray.Dataset, got an xarray.DataTree"
         )
@@ -468,7 +471,7 @@ def open_result(
     _schema_of(p, attrs[SCHEMA_ATTR])
 
     try:
-        if actual == "run":
+        if actual in TREE_KINDS:
             with xr.open_datatree(p, engine=_ENGINE, decode_timedelta=False) as tree:
                 tree.load()
             return tree

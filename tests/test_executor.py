@@ -38,9 +38,9 @@ def executed(monkeypatch):
     calls: list = []
     real = ex.run_spec
 
-    def counting(s, backend="numba", out_dir=None, progress=None):
+    def counting(s, backend="numba", out_dir=None, progress=None, **kw):
         calls.append(s)
-        return real(s, backend, out_dir, progress=progress)
+        return real(s, backend, out_dir, progress=progress, **kw)
 
     monkeypatch.setattr(ex, "run_spec", counting)
     return calls
@@ -184,11 +184,11 @@ def test_an_interrupted_sweep_resumes_with_nothing_lost_and_no_duplicate(
         tmp_path, executed, monkeypatch):
     real = ex.run_spec  # the counting wrapper
 
-    def interrupt_second(s, backend="numba", out_dir=None, progress=None):
+    def interrupt_second(s, backend="numba", out_dir=None, progress=None, **kw):
         if len(executed) == 1:
             executed.append(s)
             raise KeyboardInterrupt
-        return real(s, backend, out_dir, progress=progress)
+        return real(s, backend, out_dir, progress=progress, **kw)
 
     monkeypatch.setattr(ex, "run_spec", interrupt_second)
     rc = main(["verify", "taylor_green", "--nx", "16,24,32", "--t-end", str(T_END),
@@ -213,11 +213,11 @@ KILLED_SWEEP = textwrap.dedent("""
     import harness.executor as ex
     real = ex.run_spec
     n = [0]
-    def slow_after_first(spec, backend="numba", out_dir=None, progress=None):
+    def slow_after_first(spec, backend="numba", out_dir=None, progress=None, **kw):
         n[0] += 1
         if n[0] >= 2:
             time.sleep(120)   # the second run "takes long"; the test kills us here
-        return real(spec, backend, out_dir, progress=progress)
+        return real(spec, backend, out_dir, progress=progress, **kw)
     ex.run_spec = slow_after_first
     from harness.cli import main
     sys.exit(main(sys.argv[1:]))

@@ -24,6 +24,7 @@ class NumbaBackend(Backend):
     name = "numba"
     version = _VERSION
     description = "reference: numba-compiled, float64, single thread, cell-linked lists"
+    resumable = True
     capabilities = Capabilities(
         cases=frozenset({"taylor_green", "wavemaker"}),
         schemes=frozenset({"standard", "corrected"}),

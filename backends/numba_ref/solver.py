@@ -396,6 +396,29 @@ class Simulation:
             flag[:m] |= np.where(np.isnan(eta[:m]), FLAG_ETA_NONE, 0).astype(np.int8)
         return u, w, eta, flag
 
+    def save_state(self, snaps, taken, samples, sample_times, wall: float):
+        """The run so far as a :class:`harness.checkpoint.RunState` (problem order)."""
+        from harness.checkpoint import FIELDS, RunState
+
+        return RunState(t=self.t, steps=self.steps,
+                        fields={k: self.in_problem_order(getattr(self, k)) for k in FIELDS},
+                        snapshot_times=list(taken), snapshots=list(snaps),
+                        probe_times=list(sample_times), probe_samples=list(samples),
+                        dt_min=self.dt_min, dt_max=self.dt_max,
+                        phase_times=dict(self.times.__dict__), stats=dict(self.stats),
+                        wall_time=wall)
+
+    def restore(self, st) -> None:
+        """Continue from a :class:`harness.checkpoint.RunState` (fields in problem order)."""
+        for k in ("x", "z", "u", "w", "rho"):
+            a = np.asarray(st.fields[k], float)[self.index]
+            setattr(self, k, a if k in ("x", "z") else a.astype(self.dtype))
+        self.t, self.steps = float(st.t), int(st.steps)
+        self.dt_min, self.dt_max = st.dt_min, st.dt_max
+        self.times = PhaseTimes(**{k: float(st.phase_times.get(k, 0.0))
+                                   for k in PhaseTimes.__dataclass_fields__})
+        self.stats.update({k: int(v) for k, v in st.stats.items() if k in self.stats})
+
     def run(self) -> xr.Dataset:
         spec = self.pb.spec
         out_times = list(spec.output_times)
@@ -406,16 +429,27 @@ class Simulation:
         self.t = t = 0.0
         status, reason, t_fail = "ok", "", math.nan
         eps = 1e-12 * max(1.0, spec.t_end)
-        if out_times and out_times[0] <= eps:
-            snaps.append(self.snapshot())
-            taken.append(out_times.pop(0))
         interval = self.pb.probe_interval
         n_samples = int(math.floor(spec.t_end / interval + 1e-9)) + 1 if self.probe_on else 0
         k_sample = 0
-        if n_samples:
-            samples.append(self.sample_probes())
-            sample_times.append(0.0)
-            k_sample = 1
+        resume, ckpt = self.pb.resume, self.pb.checkpoint
+        wall0, last_save = (resume.wall_time if resume is not None else 0.0), time.perf_counter()
+        started = last_save
+        if resume is not None:  # the state, snapshots and samples of the stopped run
+            self.restore(resume)
+            t = self.t
+            snaps, taken = list(resume.snapshots), list(resume.snapshot_times)
+            samples, sample_times = list(resume.probe_samples), list(resume.probe_times)
+            out_times = [v for v in out_times if v > t + eps]
+            k_sample = len(sample_times) if self.probe_on else 0
+        else:
+            if out_times and out_times[0] <= eps:
+                snaps.append(self.snapshot())
+                taken.append(out_times.pop(0))
+            if n_samples:
+                samples.append(self.sample_probes())
+                sample_times.append(0.0)
+                k_sample = 1
         max_steps = int(self.sp.get("max_steps", 0))
         try:
             while t < spec.t_end - eps:
@@ -445,9 +479,22 @@ class Simulation:
                     k_sample += 1
                 if dt < 1e-9 * spec.t_end and t < spec.t_end - eps:
                     raise Diverged(t, f"time step collapsed to {dt:.3g} s")
+                if ckpt is not None and time.perf_counter() - last_save >= ckpt.every:
+                    now = time.perf_counter()
+                    ckpt.save(self.save_state(snaps, taken, samples, sample_times,
+                                              wall0 + now - started))
+                    last_save = time.perf_counter()
         except Diverged as exc:
             status, reason, t_fail = "diverged", exc.reason, exc.time
+        except KeyboardInterrupt:  # keep what was done, then stop as asked
+            if ckpt is not None:
+                ckpt.save(self.save_state(snaps, taken, samples, sample_times,
+                                          wall0 + time.perf_counter() - started))
+            raise
         ds = self.dataset(snaps, taken, t, status, reason, t_fail)
+        if resume is not None:
+            ds.attrs.update(resumed_from=resume.source, resumed_at=float(resume.t),
+                            resumed_steps=int(resume.steps), wall_time_before=wall0)
         if self.probe_on:
             self.add_probes(ds, samples, sample_times)
         return ds
