@@ -234,3 +234,23 @@ def test_initial_state_outside_the_eos_range_is_refused_or_kept_finite(tmp_path)
     with xr.open_dataset(res.path) as ds:
         for name in ("p", "rho"):
             assert np.isfinite(ds[name].values).all(), name
+
+
+def test_fourtakas_hydrostatic_series_matches_the_power():
+    """The series used for (1 + eps)^(1/gamma) - 1 in the interaction loop agrees with
+    the power to round-off over the range it is used for, and the power is used beyond."""
+    from backends.numba_ref.forces import SERIES_EPS, hydrostatic_ratio
+
+    for gamma in (7.0, 1.0, 3.0):
+        a = 1.0 / gamma
+        c2 = a * (a - 1.0) / 2.0
+        c3 = c2 * (a - 2.0) / 3.0
+        c4 = c3 * (a - 3.0) / 4.0
+        c5 = c4 * (a - 4.0) / 5.0
+        eps = np.concatenate([-np.geomspace(1e-9, 0.2, 60), np.geomspace(1e-9, 0.2, 60)])
+        exact = np.expm1(a * np.log1p(eps))
+        got = np.array([hydrostatic_ratio(e, a, c2, c3, c4, c5) for e in eps])
+        small = np.abs(eps) < SERIES_EPS
+        assert np.max(np.abs(got - exact)[small] / np.abs(exact[small])) < 1e-12
+        # beyond it the power, whose "- 1" cancels ~log10(1/eps) digits
+        assert np.max(np.abs(got - exact)[~small] / np.abs(exact[~small])) < 1e-12

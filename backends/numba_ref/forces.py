@@ -35,12 +35,30 @@ condition).
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
+from numba import njit, prange
 
 from .compile import hot
 
 VISC_NONE, VISC_ARTIFICIAL, VISC_LAMINAR, VISC_BOTH = 0, 1, 2, 3
 DDT_NONE, DDT_MOLTENI, DDT_FOURTAKAS = 0, 1, 2
+#: below this |eps| Fourtakas's (1 + eps)^(1/gamma) - 1 is summed as its Taylor series
+SERIES_EPS = 0.005
+
+
+@njit(cache=True)
+def hydrostatic_ratio(eps, a, c2, c3, c4, c5):
+    """(1 + eps)^a - 1, the hydrostatic density ratio of Fourtakas et al. (2019).
+
+    eps = rho0 g . r_ji / B is at most gamma g 2h / c0^2 (~3e-3 in the wavemaker at
+    c0 = 20 sqrt(g d)), so the series a eps + c2 eps^2 + ... + c5 eps^5 (c_k the
+    binomial coefficients of a) agrees with the power to 4e-13 relative at
+    |eps| = 0.005 (1e-14 at 3e-3, round-off below) and costs a few multiplications
+    instead of a power per pair, which took two thirds of the interaction pass in the
+    wavemaker; larger |eps| falls back to the power.
+    """
+    if abs(eps) < SERIES_EPS:
+        return eps * (a + eps * (c2 + eps * (c3 + eps * (c4 + eps * c5))))
+    return (1.0 + eps) ** a - 1.0
 
 
 @hot
@@ -55,6 +73,11 @@ def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bm
     b_eos = c0 * c0 * rho0 / gamma
     # Fourtakas's hydrostatic part is exactly zero without gravity: skip its power
     hydrostatic = ddt == DDT_FOURTAKAS and (gx != 0.0 or gz != 0.0)
+    a = 1.0 / gamma  # binomial coefficients of (1 + eps)^a for hydrostatic_ratio
+    c2 = a * (a - 1.0) / 2.0
+    c3 = c2 * (a - 2.0) / 3.0
+    c4 = c3 * (a - 3.0) / 4.0
+    c5 = c4 * (a - 4.0) / 5.0
     for i in prange(n):
         rho_i = rho[i]
         p_i = p[i]
@@ -107,7 +130,7 @@ def interact(nbr, dxs, dzs, count, fk, mass, rho, u, w, p, kind, moves, corr, bm
                 if hydrostatic:
                     # hydrostatic density difference, g . (r_j - r_i) = -(g . dr)
                     ph = -rho0 * (gx * dx + gz * dz)
-                    drho_ji -= rho0 * ((1.0 + ph / b_eos) ** (1.0 / gamma) - 1.0)
+                    drho_ji -= rho0 * hydrostatic_ratio(ph / b_eos, a, c2, c3, c4, c5)
                 # r_ji . grad_i W_ij = -f r^2
                 diff += drho_ji * (-f * r2) / (r2 + eta2) * vol_j
             if not moves[i]:
