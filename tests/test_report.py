@@ -28,6 +28,8 @@ from harness.cli import main
 from harness.errors import StorageError
 from harness.provenance import collect
 from harness.report import ReportError, build_report
+from harness.report.loading import _categories, _Flat, _read_run
+from harness.report.sections_physics import _convergence_series
 from harness.study import fit_dataset
 
 DATA_URI = "data:image/png;base64,"
@@ -233,7 +235,7 @@ def test_provenance_and_parameters(tg_report, tg_dir):
 
 def test_decay_uses_the_peak_of_each_snapshot(tg_dir):
     path = next((tg_dir / "run").glob("*.nc"))
-    run = report._read_run("R1", path, storage.open_result(path))
+    run = _read_run("R1", path, storage.open_result(path))
     tree = storage.open_result(path)
     u, w = tree["u"].values, tree["w"].values
     assert np.allclose(run.peak, np.hypot(u, w).max(axis=1))
@@ -360,7 +362,7 @@ def test_categories_follow_the_flag_attributes():
                      "free_surface": (("snapshot_time", "particle"),
                                       np.array([[0, 1, 1, 0, 0]], np.int8))},
                     coords={"snapshot_time": [0.0]})
-    cats = report._categories(ds, 0)
+    cats = _categories(ds, 0)
     # only fluid particles can be on the free surface
     assert cats.tolist() == ["fluid", "free_surface", "wall", "piston", "gate"]
 
@@ -368,8 +370,8 @@ def test_categories_follow_the_flag_attributes():
 def test_comparison_lines_and_recomputed_constant(tmp_path):
     cmp_path = storage.write_result(comparison_dataset(), tmp_path / "in" / "cmp.nc",
                                     "comparison")
-    flat = report._Flat("C1", cmp_path, "comparison", storage.open_result(cmp_path))
-    convs = {(c.metric, c.series.label): c for c in report._convergence_series(flat)}
+    flat = _Flat("C1", cmp_path, "comparison", storage.open_result(cmp_path))
+    convs = {(c.metric, c.series.label): c for c in _convergence_series(flat)}
     assert set(convs) == {(m, v) for m in ("l1_u", "l1_w") for v in ("case4", "SS", "case9")}
     c = convs[("l1_u", "case9")]
     fit = metrics.fit_order(c.series.dp, c.series.err)
