@@ -157,3 +157,15 @@ def test_cli_extends_a_run_and_rejects_a_mismatch(tmp_path, capsys):
                         str(first)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("sph-harness: error:") and "coefh" in err[-1]
+
+
+def test_report_refuses_a_checkpoint_and_skips_it_in_a_folder(tmp_path, capsys):
+    res = run_spec(_tg(0.05), "numba", tmp_path / "runs")
+    stored = checkpoint.read(res.path)
+    ck = tmp_path / "runs" / "half.ckpt.nc"
+    checkpoint.write(ck, stored.state, stored.spec, "numba", stored.backend_version)
+    assert main(["report", str(ck), "--out", str(tmp_path / "r1")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is a checkpoint" in err and len(err.splitlines()) == 1
+    assert main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "r2")]) == 0
+    assert "1 run file(s)" in (tmp_path / "r2" / "summary.md").read_text()

@@ -32,7 +32,8 @@ class ReportError(HarnessError):
 
 def collect_paths(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
     """The result files named by *paths*: a file as given, a folder as every
-    ``*.nc`` under it (recursively, sorted); duplicates are dropped."""
+    ``*.nc`` under it (recursively, sorted) but checkpoints (``*.ckpt.nc``, runs
+    still in progress); duplicates are dropped."""
     out: list[Path] = []
     seen: set[Path] = set()
     given = list(paths)
@@ -41,7 +42,8 @@ def collect_paths(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
     for raw in given:
         p = Path(raw)
         if p.is_dir():
-            found = sorted(q for q in p.rglob("*.nc") if q.is_file())
+            found = sorted(q for q in p.rglob("*.nc")
+                           if q.is_file() and not q.name.endswith(".ckpt.nc"))
             if not found:
                 raise ReportError(f"{p}: folder holds no result files (*.nc)")
         else:
@@ -174,6 +176,10 @@ def _load_results(files: Sequence[Path]) -> tuple[list[_Run], list[_Flat]]:
     for path in files:
         obj = storage.open_result(path)
         kind = str(_py(obj.attrs.get(storage.KIND_ATTR, "run")))
+        if kind == "checkpoint":
+            raise ReportError(f"{path}: is a checkpoint (a run still in progress, at t = "
+                              f"{_py(obj.attrs.get('t'))} s), not a result; rerun its "
+                              "command to finish it")
         counters[kind] = counters.get(kind, 0) + 1
         rid = f"{prefix.get(kind, 'X')}{counters[kind]}"
         if isinstance(obj, xr.DataTree):
