@@ -169,3 +169,29 @@ def test_report_refuses_a_checkpoint_and_skips_it_in_a_folder(tmp_path, capsys):
     assert "is a checkpoint" in err and len(err.splitlines()) == 1
     assert main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "r2")]) == 0
     assert "1 run file(s)" in (tmp_path / "r2" / "summary.md").read_text()
+
+
+def test_a_sweep_killed_mid_run_resumes_that_run_from_its_checkpoint(tmp_path, monkeypatch):
+    from harness.executor import run_many
+
+    specs = [_tg(0.05), _tg(0.05, alpha=0.02)]
+    straight = run_many([(s, "numba") for s in specs], tmp_path / "straight")
+    real_step, calls = solver.Simulation.step, {"n": 0}
+
+    def dying_step(self, dt_limit):
+        calls["n"] += 1
+        if calls["n"] == 25:  # part-way through the first run
+            raise KeyboardInterrupt
+        return real_step(self, dt_limit)
+
+    out = tmp_path / "sweep"
+    monkeypatch.setattr(solver.Simulation, "step", dying_step)
+    with pytest.raises(KeyboardInterrupt):
+        run_many([(s, "numba") for s in specs], out)
+    monkeypatch.setattr(solver.Simulation, "step", real_step)
+    (ck,) = (out / "checkpoints").glob("*.ckpt.nc")
+    again = run_many([(s, "numba") for s in specs], out)
+    assert again[0].attrs.get("resumed_from") == str(ck) and not ck.exists()
+    assert "resumed_from" not in again[1].attrs
+    for a, b in zip(straight, again):
+        _same_run(a, b)
