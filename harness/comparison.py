@@ -332,11 +332,41 @@ def comparison_stem(case: str, backend: str, hashes: Sequence[str]) -> str:
     return f"comparison_{case}_{backend}_{key}"
 
 
+def _scheme_of(label: str) -> str:
+    from .variants import get_variant
+
+    return label if label in SCHEME_LABELS else get_variant(label).scheme
+
+
+def params_for(case: str, labels: Sequence[str], params: dict[str, Any] | None
+               ) -> dict[str, dict[str, Any]]:
+    """The overrides each variant gets: a parameter of one scheme only (e.g. the
+    corrected scheme's free-surface thresholds ``fs_*``) goes to the variants of that
+    scheme and is left out for the others; a name no variant knows is an error."""
+    from .cases import get_case
+    from .schemes import SCHEMES
+
+    params = dict(params or {})
+    case_names = set(get_case(case).params)
+    out, used = {}, set()
+    for lab in labels:
+        known = case_names | set(SCHEMES[_scheme_of(lab)].params)
+        out[lab] = {k: v for k, v in params.items() if k in known}
+        used |= set(out[lab])
+    unknown = sorted(set(params) - used)
+    if unknown:
+        known = sorted(case_names.union(*(SCHEMES[_scheme_of(lab)].params for lab in labels)))
+        raise SpecError(f"unknown parameter '{unknown[0]}' for case '{case}' with the "
+                        f"variants {', '.join(labels)}; known: {', '.join(known)}")
+    return out
+
+
 def build_specs(case: str, labels: Sequence[str], *, nx=None, dp=None, t_end=None,
                 params=None, seed: int = 0) -> dict[str, list[RunSpec]]:
     if nx is None and dp is None:
         raise SpecError("give the resolutions: 'dp' (or 'nx') as one or more values")
-    return {lab: variant_specs(case, lab, nx=nx, dp=dp, t_end=t_end, params=params,
+    per = params_for(case, labels, params)
+    return {lab: variant_specs(case, lab, nx=nx, dp=dp, t_end=t_end, params=per[lab],
                                seed=seed) for lab in labels}
 
 

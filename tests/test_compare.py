@@ -131,3 +131,18 @@ def test_cli_compare_bad_input_exits_2_with_one_line(tmp_path, capsys, argv, nee
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_one_scheme_parameter_goes_only_to_that_schemes_variants():
+    from harness.comparison import build_specs
+
+    specs = build_specs("wavemaker", ["SS", "case4"], dp=[0.1], t_end=0.1,
+                        params={"fs_det_b": "0.5", "alpha": "0.02",
+                                "flume_length": "2", "probe_x": "1"})
+    (ss,), (c4,) = specs["SS"], specs["case4"]
+    assert "fs_det_b" not in ss.scheme_params and c4.scheme_params["fs_det_b"] == 0.5
+    assert ss.scheme_params["alpha"] == c4.scheme_params["alpha"] == 0.02
+    with pytest.raises(SpecError, match="unknown parameter 'fs_det_b'.*variants SS, SSnew"):
+        build_specs("wavemaker", ["SS", "SSnew"], dp=[0.1], params={"fs_det_b": "0.5"})
+    with pytest.raises(SpecError, match="unknown parameter 'nonsense'"):
+        build_specs("wavemaker", ["SS", "case4"], dp=[0.1], params={"nonsense": "1"})
