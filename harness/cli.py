@@ -472,7 +472,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a batch scheduler's time limit, ``kill``): stop like Ctrl-C, so a run
+    saves its checkpoint (:mod:`harness.checkpoint`) before the process ends."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None) -> int:
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -483,6 +497,10 @@ def main(argv=None) -> int:
     except HarnessError as exc:
         print(f"sph-harness: error: {exc}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("sph-harness: terminated (SIGTERM); a run in progress saved its checkpoint",
+              file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("sph-harness: interrupted", file=sys.stderr)
         return 130

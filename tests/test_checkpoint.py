@@ -195,3 +195,32 @@ def test_a_sweep_killed_mid_run_resumes_that_run_from_its_checkpoint(tmp_path, m
     assert "resumed_from" not in again[1].attrs
     for a, b in zip(straight, again):
         _same_run(a, b)
+
+
+def test_sigterm_saves_a_checkpoint_and_the_same_command_resumes(tmp_path):
+    """A batch scheduler's SIGTERM (or `kill`) stops a run like Ctrl-C: checkpoint kept."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "o"
+    argv = [sys.executable, "-m", "harness.cli", "run", "taylor_green", "--scheme",
+            "corrected", "--nx", "24", "--t-end", "1000", "--out", str(out), "--quiet",
+            "--checkpoint-every", "0.5"]
+    # a background job of a non-interactive shell ignores SIGINT; SIGTERM still works
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(out.glob("*.ckpt.nc")):
+        time.sleep(0.1)  # the first periodic checkpoint: the run is stepping
+    (ck,) = out.glob("*.ckpt.nc")
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "terminated" in err.strip().splitlines()[-1]
+    st = checkpoint.read(ck).state
+    assert 0 < st.t < 1000 and st.steps > 0
+    assert not [p for p in out.glob("*.nc") if not p.name.endswith(".ckpt.nc")]
