@@ -5,7 +5,8 @@
 Needs numba-cuda and libNVVM (``pip install "numba-cuda[cu13]"`` brings it; no
 driver or GPU needed). Step 1 runs one step of tiny Taylor-Green problems (both
 schemes, both precisions, the option sets the tests use) under the CUDA simulator
-in a subprocess and records the argument types of every kernel launch. Step 2
+and of a tiny wavemaker (both schemes: walls, piston, eq. (18), eq. (19)) in a
+subprocess and records the argument types of every kernel launch. Step 2
 compiles each kernel for those types with ``numba.cuda.compile_ptx`` for the
 given compute capability, as the GPU would at its first launch, and prints one
 line per kernel: PTX size and, for the float32 kernels, the count of float64
@@ -60,17 +61,27 @@ class Rec:
             return launch(*args)
         return call
 
-options = [("standard", {}), ("corrected", {}),
-           ("standard", {"viscosity": "laminar+artificial", "alpha": 0.1, "ddt": "molteni",
-                         "kernel": "cubic", "shifting": -2.0, "shift_velocity": True,
-                         "laminar_form": "consistent"})]
+DEVICE_FUNCTIONS = ("kernel_w", "kernel_f", "separation", "hydrostatic_ratio", "prescribe",
+                    "damp_factor")
+options = [("taylor_green", "standard", {}), ("taylor_green", "corrected", {}),
+           ("taylor_green", "standard",
+            {"viscosity": "laminar+artificial", "alpha": 0.1, "ddt": "molteni",
+             "kernel": "cubic", "shifting": -2.0, "shift_velocity": True,
+             "laminar_form": "consistent"}),
+           ("wavemaker", "standard", {}), ("wavemaker", "corrected", {})]
 for prec in ("float32", "float64"):
-    for scheme, extra in options:
-        spec = make_spec("taylor_green", scheme, nx=8, t_end=1.0, output_times=(1.0,),
-                         probe_interval=1.0, overrides={"max_steps": 1, "precision": prec, **extra})
-        sim = solver.CudaSimulation(get_case("taylor_green").build(spec), prec)
-        sim.k = {n: Rec(n, k) for n, k in sim.k.items() if not n.startswith("kernel_")
-                 and n != "separation"}
+    for case, scheme, extra in options:
+        if case == "wavemaker":
+            spec = make_spec(case, scheme, dp=0.1, t_end=0.01, output_times=(0.01,),
+                             probe_interval=0.01,
+                             overrides={"max_steps": 1, "precision": prec, "flume_length": 1.0,
+                                        "probe_x": 0.5, **extra})
+        else:
+            spec = make_spec(case, scheme, nx=8, t_end=1.0, output_times=(1.0,),
+                             probe_interval=1.0,
+                             overrides={"max_steps": 1, "precision": prec, **extra})
+        sim = solver.CudaSimulation(get_case(case).build(spec), prec)
+        sim.k = {n: Rec(n, k) for n, k in sim.k.items() if n not in DEVICE_FUNCTIONS}
         sim.nb.k = sim.k
         sim.step(1.0)
         sim.snapshot()

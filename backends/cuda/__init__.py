@@ -2,8 +2,17 @@
 
 One thread per particle, gather loops only (no write to another particle), cell
 lists built on the device by a counting sort on the cell key, float32 or float64.
-Taylor-Green only (doubly periodic, all fluid): walls, the piston and the free
-surface of the wavemaker are not implemented here.
+Both cases: Taylor-Green (doubly periodic, all fluid) and the wavemaker (a
+non-periodic box with gravity, dynamic boundary particles for the standard scheme,
+the piston, and for the corrected scheme the include mask of Table 2, eq. (18) on
+the walls and the free surface of eq. (19); the damping zone and the probes), each
+as the reference does it (``backends/numba_ref/solver.py``): in float64 the results
+agree with the reference to round-off (bit for bit under the simulator).
+
+Modules: :mod:`.cells` (cell lists, neighbour table), :mod:`.physics` (eq. (4),
+(7)-(11), (16)-(17)), :mod:`.walls` (Table 2 steps 5-6, eqs. (18)-(21)),
+:mod:`.integrate` (symplectic step, reductions), :mod:`.sampling` (probes, on the
+host), :mod:`.solver` (state and step), :mod:`.loop` (the time loop), :mod:`.device`.
 
 Precision: ``scheme_params["precision"]`` when the spec has that key, else the
 backend's own ``precision`` (constructor argument, default from the environment
@@ -38,11 +47,11 @@ class CudaBackend(Backend):
     name = "cuda"
     version = _VERSION
     description = ("numba-cuda device kernels, one thread per particle, cell lists sorted on "
-                   "the device; float32 or float64; Taylor-Green only")
+                   "the device; float32 or float64; Taylor-Green and the wavemaker")
     capabilities = Capabilities(
-        cases=frozenset({"taylor_green"}),
+        cases=frozenset({"taylor_green", "wavemaker"}),
         schemes=frozenset({"standard", "corrected"}),
-        boundaries=frozenset({"periodic"}),
+        boundaries=frozenset({"periodic", "dynamic", "piston", "free_surface"}),
         precisions=frozenset(PRECISIONS),
         devices=frozenset({"gpu"}),
     )
@@ -60,12 +69,14 @@ class CudaBackend(Backend):
         return status()
 
     def check(self, spec) -> None:
-        if spec.case == "wavemaker":
-            raise CapabilityError(
-                "backend 'cuda' does not support case 'wavemaker': it has no walls, piston "
-                "or free surface (dynamic boundaries, eq. (18), eq. (19)); supported cases: "
-                "taylor_green")
         super().check(spec)
+        if (spec.case == "wavemaker" and spec.scheme == "standard"
+                and spec.scheme_params.get("shifting", 0.0) != 0.0):
+            # as the reference: the standard scheme has no free-surface detection
+            raise CapabilityError(
+                f"backend '{self.name}' does not shift particles near a free surface with the "
+                "standard scheme (it has no free-surface detection; the corrected scheme's "
+                "eq. (19) provides one): set shifting=0 or use --scheme corrected")
 
     def precision_of(self, spec) -> str:
         params = getattr(spec, "scheme_params", None) or {}

@@ -2,8 +2,12 @@
 
 The same cell-linked lists as the reference (``backends/numba_ref/neighbours.py``):
 square cells no smaller than the support radius 2h, cell c = ix * ncz + iz, each
-particle scanning its 3 x 3 block of cells with periodic wrap. Here every stage is
-a kernel, one thread per particle (or per cell):
+particle scanning its 3 x 3 block of cells, with periodic wrap on periodic axes.
+On a non-periodic axis the cells of size 2h cover the fixed domain box plus one
+cell on each side (:class:`CellGrid`): the reference's ``make_grid`` whenever every
+particle is inside the box, as it must be (a particle outside ends the run as
+diverged; until the check it is clamped into an edge cell, found, only less
+efficiently). Here every stage is a kernel, one thread per particle (or per cell):
 
 1. :func:`cell_keys` -- the cell key of each particle and a histogram of keys
    (atomic increments);
@@ -177,21 +181,35 @@ def build(F, scan_threads: int):
                 neighbours=neighbours)
 
 
+def _axis(lo: float, hi: float, periodic: bool, radius: float):
+    """(origin, cell size, cells, length) of one axis, as the reference's ``_axis``:
+    periodic, n = floor(L / radius) >= 3 cells of size L / n over [lo, hi); else cells
+    of size radius over [lo - radius, hi + radius] (the reference's box when every
+    particle lies in [lo, hi])."""
+    if periodic:
+        length = hi - lo
+        n = int(math.floor(length / radius))
+        if n < 3:
+            raise ValueError(f"periodic length {length:g} must hold at least 3 cells of the "
+                             f"kernel support {radius:g}")
+        return lo, length / n, n, length
+    lo_p, hi_p = lo - radius, hi + radius
+    n = max(1, int(math.ceil((hi_p - lo_p) / radius)))
+    return lo_p, radius, n, n * radius
+
+
 class CellGrid:
-    """Periodic cell grid over the domain (the reference's ``make_grid`` on a periodic
-    axis: n = floor(L / radius) >= 3 cells of size L / n)."""
+    """Cell grid over the domain box: periodic axes wrap, the others carry a margin.
+
+    ``x0, z0`` origin, ``cx, cz`` cell sizes, ``ncx, ncz`` cells, ``lx, lz`` the
+    periodic lengths (on a non-periodic axis the grid's length, unused),
+    ``px, pz`` the periodic flags.
+    """
 
     def __init__(self, domain, radius: float):
-        if not (domain.periodic_x and domain.periodic_z):
-            raise ValueError("the cuda backend supports doubly periodic domains only")
-        self.x0, self.z0 = domain.xmin, domain.zmin
-        self.lx, self.lz = domain.lx, domain.lz
-        self.ncx = int(math.floor(self.lx / radius))
-        self.ncz = int(math.floor(self.lz / radius))
-        if min(self.ncx, self.ncz) < 3:
-            raise ValueError(f"periodic length {min(self.lx, self.lz):g} must hold at least 3 "
-                             f"cells of the kernel support {radius:g}")
-        self.cx, self.cz = self.lx / self.ncx, self.lz / self.ncz
+        self.px, self.pz = bool(domain.periodic_x), bool(domain.periodic_z)
+        self.x0, self.cx, self.ncx, self.lx = _axis(domain.xmin, domain.xmax, self.px, radius)
+        self.z0, self.cz, self.ncz, self.lz = _axis(domain.zmin, domain.zmax, self.pz, radius)
         self.ncell = self.ncx * self.ncz
 
 
@@ -230,5 +248,5 @@ class NeighbourBuilder:
         k["scatter"][bp, t](self.cell_of, self.start, self.fill, self.order)
         k["sort_cells"][bc, t](self.start, self.order)
         k["neighbours"][bp, t](x, z, self.cell_of, self.start, self.order, g.ncx, g.ncz,
-                               F(g.lx), F(g.lz), True, True, self.r2max, self.nbr,
+                               F(g.lx), F(g.lz), g.px, g.pz, self.r2max, self.nbr,
                                self.count, flags)

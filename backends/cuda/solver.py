@@ -3,19 +3,30 @@
 The same step as the reference (``backends/numba_ref/solver.py``), on device
 arrays of one float type (float32 or float64):
 
-    evaluate(state n)  ->  a^n, D^n, mu^n      [dt from max |a|, max mu: device reductions]
-    predictor          ->  state n+1/2 (wrapped)
-    evaluate(n+1/2)    ->  a, D, grad C, grad v at n+1/2
-    corrector + shift  ->  state n+1 (wrapped)   [divergence checks: device reduction]
+    evaluate(state n, t)        ->  a^n, D^n, mu^n  [dt from max |a|, max mu: reductions]
+    predictor + boundary state  ->  state n+1/2 (piston at t + dt/2, wrapped)
+    evaluate(n+1/2, t + dt/2)   ->  a, D, grad C, grad v at n+1/2
+    corrector + shift + boundary state + damping  ->  state n+1 (piston at t + dt)
+                                   [divergence checks: device reduction]
 
-Each evaluation rebuilds the cell lists and the neighbour table on the device.
+Each evaluation rebuilds the cell lists and the neighbour table on the device, then
+(Table 2) the include mask of steps 5-6, B of eq. (4) and the free-surface flags of
+eq. (19), the pressure of eq. (7) and, for the corrected scheme's walls, of
+eq. (18), then the interactions. Problems with boundary particles switch on what
+they need, as in the reference, so a periodic all-fluid problem runs as before:
+gravity, dynamic boundary particles (standard scheme), the piston (the host
+evaluates ``problem.piston.state(t)`` at each stage time, the integration kernels
+write its particles), eq. (18) and eq. (19) (corrected scheme), the damping zone
+after each corrector, probes at multiples of ``problem.probe_interval`` (the step
+is clamped to hit them; sampled on the host, :mod:`.sampling`) and a particle
+leaving the domain box (a device reduction flags the lowest index, the host names
+it).
+
 The host reads back a few numbers per step (the time-step maxima unless
-``dt_fixed`` is set, the checks and the neighbour overflow): a step whose table
-overflowed is repeated from state n with a larger table. Snapshots copy the state
-to the host. Phase times come from CUDA events (host clocks under the simulator).
-
-Only what Taylor-Green needs is supported: a doubly periodic all-fluid domain,
-optional uniform gravity; no walls, piston, free surface, damping or probes.
+``dt_fixed`` is set, the checks, the neighbour overflow, the boundary statistics):
+a step whose table overflowed is repeated from state n with a larger table.
+Snapshots and probe samples copy the state to the host (:mod:`.loop`). Phase times
+come from CUDA events (host clocks under the simulator).
 """
 
 from __future__ import annotations
@@ -25,10 +36,13 @@ import math
 import numpy as np
 import xarray as xr
 
-from harness.problem import FLUID, Problem
+from backends.numba_ref.kernels import kernel_w as host_kernel_w
+from backends.numba_ref.solver import WALL_DEN_MIN
+from harness.problem import FLUID, KIND_NAMES, PISTON, Problem
 
-from . import cells, integrate, physics
+from . import cells, integrate, physics, walls
 from .device import cuda_module, events, launch_sizes
+from .loop import Diverged, TimeLoop
 
 KERNEL_IDS = {"wendland": physics.WENDLAND, "cubic": physics.CUBIC}
 VISC_IDS = {"none": physics.VISC_NONE, "artificial": physics.VISC_ARTIFICIAL,
@@ -40,25 +54,14 @@ PHASES = ("neighbours", "renormalisation", "forces", "integration")
 _KERNELS: dict = {}
 
 
-class Diverged(Exception):
-    def __init__(self, time: float, reason: str):
-        super().__init__(reason)
-        self.time, self.reason = time, reason
-
-
 def unsupported(problem: Problem) -> str:
     """Why this backend cannot run ``problem`` ("" when it can)."""
-    d = problem.domain
-    if not (d.periodic_x and d.periodic_z):
-        return "only doubly periodic domains (no walls)"
-    if np.any(problem.kind != FLUID):
-        return "only fluid particles (no wall or piston particles)"
-    if problem.piston is not None or problem.damping is not None:
-        return "no piston or damping zone"
-    if problem.free_surface:
-        return "no free surface"
-    if problem.probe_interval > 0.0 and (problem.probes.size or problem.eta_probes.size):
-        return "no probes"
+    if not np.isin(problem.kind, (FLUID, walls.WALL_KIND, PISTON)).all():
+        return "only fluid, wall and piston particles (harness.problem kinds)"
+    if (problem.spec.scheme == "corrected" and np.any(problem.kind != FLUID)
+            and problem.normal is None):
+        return ("the corrected scheme's wall pressure (eq. (18)) only with problem.normal "
+                "for the boundary particles")
     return ""
 
 
@@ -68,7 +71,8 @@ def kernels(F, threads: int, scan_threads: int) -> dict:
     if key not in _KERNELS:
         ks = cells.build(F, scan_threads)
         ks.update(physics.build(F, ks["separation"]))
-        ks.update(integrate.build(F, threads))
+        ks.update(walls.build(F, threads, ks["separation"], ks["kernel_w"], ks["kernel_f"]))
+        ks.update(integrate.build(F, threads, ks["prescribe"], ks["damp_factor"]))
         _KERNELS[key] = ks
     return _KERNELS[key]
 
@@ -86,7 +90,9 @@ class State:
         return tuple(getattr(self, n) for n in self.names)
 
 
-class CudaSimulation:
+class CudaSimulation(TimeLoop):
+    """Device state and one symplectic step; the time loop is :class:`.loop.TimeLoop`."""
+
     def __init__(self, problem: Problem, precision: str = "float64", progress=None):
         why = unsupported(problem)
         if why:
@@ -111,15 +117,44 @@ class CudaSimulation:
         self.need_lap = self.laminar and self.lap_form == 1
         self.need_grad = self.need_lap or bool(sp["shift_velocity"])
         self.need_b = self.corrected or self.need_grad
-        self.need_cg = sp["shifting"] != 0.0
         self.min_det = sp["min_det"] if self.corrected else sp.get("min_det", 0.05)
         self.b_eos = self.c0 * self.c0 * problem.rho0 / self.gamma
+        self.binomial = physics.binomial(self.gamma)
+        self.hydrostatic = (self.ddt == physics.DDT_FOURTAKAS
+                            and (problem.gravity[0] != 0.0 or problem.gravity[1] != 0.0))
+        self.self_w = float(host_kernel_w(self.kernel, 0.0, self.h))
+        # -- boundaries, piston, free surface (all off for a periodic all-fluid problem)
+        kind = problem.kind.astype(np.int8)
+        self.bound = kind != FLUID
+        self.has_bound = bool(self.bound.any())
+        pmask = kind == PISTON
+        self.piston = problem.piston if pmask.any() else None
+        u0 = problem.u.copy()
+        w0 = problem.w.copy()
+        px0 = np.zeros(problem.n)
+        if self.piston is not None:
+            px0[pmask] = problem.x[pmask] - self.piston.position(0.0)
+            u0[pmask] = self.piston.velocity(0.0)
+            w0[pmask] = 0.0
+            self.piston_x0_min = float(px0[pmask].min())
+        self.wall_eq18 = self.corrected and self.has_bound
+        self.detect_fs = self.corrected and problem.free_surface
+        self.need_cg = sp["shifting"] != 0.0 or self.detect_fs
+        self.floor = self.has_bound and not self.wall_eq18
+        self.stats = {"wall_eq18": 0, "wall_extrapolated": 0, "free_surface": 0,
+                      "evaluations": 0}
+        self.probe_on = (problem.probe_interval > 0.0
+                         and (problem.probes.size > 0 or problem.eta_probes.size > 0))
+        d = problem.domain
+        self.box_x = self.has_bound and not d.periodic_x
+        self.box_z = self.has_bound and not d.periodic_z
+        # -- device arrays
         n = self.n = problem.n
-        self.grid = cells.CellGrid(problem.domain, self.radius)
+        self.grid = cells.CellGrid(d, self.radius)
         stride = int(4.0 * (self.radius / problem.dp) ** 2) + 8
         self.nb = cells.NeighbourBuilder(cuda, self.k, self.grid, n, stride, self.radius, F,
                                          self.threads, self.scan_threads)
-        host = [np.ascontiguousarray(getattr(problem, a), F) for a in State.names]
+        host = [np.ascontiguousarray(a, F) for a in (problem.x, problem.z, u0, w0, problem.rho)]
         self.s = State(cuda, host)     # state n
         self.sh = State(cuda, host)    # state n + 1/2
         self.s1 = State(cuda, host)    # state n + 1
@@ -127,13 +162,25 @@ class CudaSimulation:
         def arr(*shape):  # zero-filled scratch array on the device
             return cuda.to_device(np.zeros(shape, F))
 
+        def ints(a, dtype=np.int32):
+            return cuda.to_device(np.ascontiguousarray(a, dtype))
+
         self.mass = cuda.to_device(np.ascontiguousarray(problem.mass, F))
-        self.p, self.vol, self.mu = arr(n), arr(n), arr(n)
-        self.ax, self.az, self.drho = arr(n), arr(n), arr(n)
+        self.kind = ints(kind, np.int8)
+        self.moves = ints(kind == FLUID, np.uint8)
+        self.include = ints(np.ones(n))
+        self.corr, self.fs, self.mode, self.ok = (ints(np.zeros(n)) for _ in range(4))
+        self.px0 = cuda.to_device(np.ascontiguousarray(px0, F))
+        nrm = problem.normal if self.wall_eq18 else np.zeros((n, 2))
+        self.nrm = cuda.to_device(np.ascontiguousarray(nrm.T, F))
+        self.box = cuda.to_device(np.array([d.xmin, d.xmax, d.zmin, d.zmax], F))
+        self.p, self.p_snap, self.vol, self.mu = arr(n), arr(n), arr(n), arr(n)
+        self.ax, self.az, self.drho, self.det_a, self.wsum = (arr(n) for _ in range(5))
         self.bmat, self.grad, self.cg, self.lap = arr(3, n), arr(4, n), arr(2, n), arr(3, n)
-        self.ok = cuda.to_device(np.zeros(n, np.int32))
+        self.sg = arr(2, n)
         self.out = cuda.to_device(np.zeros(3, F))
-        self.flags = cuda.to_device(np.zeros(2, np.int32))  # [non-finite, table overflow]
+        # [non-finite, table overflow, first particle outside, eq. (18), extrapolated, fs]
+        self.flags = cuda.to_device(np.zeros(6, np.int32))
         self.ev = events(9, cuda)
         self.times = dict.fromkeys(PHASES, 0.0)
         self.steps, self.t = 0, 0.0
@@ -147,29 +194,55 @@ class CudaSimulation:
     def reduce_blocks(self) -> int:
         return min(self.blocks(self.n), 1024)
 
-    def evaluate(self, st: State, e0: int) -> None:
-        """One force evaluation at state ``st``; records events e0 .. e0 + 3."""
-        k, F, g, pb = self.k, self.F, self.grid, self.pb
-        bp, t = self.blocks(self.n), self.threads
+    def piston_back(self, t: float) -> float:
+        """x of the piston's back face at time t (its last particle layer - dp/2)."""
+        if self.piston is None:
+            return 0.0
+        return self.piston_x0_min + self.piston.position(t) - 0.5 * self.pb.dp
+
+    def evaluate(self, st: State, e0: int, t: float) -> None:
+        """One force evaluation at state ``st`` and time t; records events e0 .. e0 + 3."""
+        k, F, g, pb, sp = self.k, self.F, self.grid, self.pb, self.sp
+        bp, th = self.blocks(self.n), self.threads
         self.ev[e0].record()
         self.nb.build(st.x, st.z, self.flags)
         self.ev[e0 + 1].record()
-        k["eos_volume"][bp, t](st.rho, self.mass, F(pb.rho0), F(self.b_eos), F(self.gamma),
-                               F(self.sp["background_pressure"]), self.p, self.vol)
+        k["eos_volume"][bp, th](st.rho, self.mass, F(pb.rho0), F(self.b_eos), F(self.gamma),
+                                F(sp["background_pressure"]), self.p, self.vol)
         nbr, cnt, lx, lz, h = self.nb.nbr, self.nb.count, F(g.lx), F(g.lz), F(self.h)
+        geo = (nbr, cnt, lx, lz, g.px, g.pz)
+        if self.corrected and self.has_bound:  # Table 2, steps 5-6
+            k["include_mask"][bp, th](st.x, st.z, self.kind, nbr, cnt, F(self.piston_back(t)),
+                                      self.piston is not None, F(0.5 * pb.dp), self.include)
         if self.need_b or self.need_cg or self.need_lap:
-            k["moments"][bp, t](st.x, st.z, st.u, st.w, self.vol, nbr, cnt, lx, lz,
-                                self.kernel, h, F(self.min_det), self.need_b, self.need_grad,
-                                self.need_cg, self.need_lap, self.bmat, self.ok, self.grad,
-                                self.cg, self.lap)
+            k["moments"][bp, th](st.x, st.z, st.u, st.w, self.vol, self.include, *geo,
+                                 self.kernel, h, F(self.min_det), self.corrected, self.need_b,
+                                 self.need_grad, self.need_cg, self.detect_fs, self.need_lap,
+                                 F(self.self_w), self.bmat, self.det_a, self.ok, self.corr,
+                                 self.grad, self.cg, self.wsum, self.lap)
+        if self.detect_fs:  # Table 2, step 4: eq. (19); step 7: standard operators there
+            k["free_surface"][bp, th](self.kind, self.det_a, self.ok, self.bmat, self.wsum,
+                                      self.cg, h, F(sp["fs_det_b"]), F(sp["fs_kernel_sum"]),
+                                      F(sp["fs_grad_sum"]), F(sp["fs_norm_b"]), self.fs,
+                                      self.corr)
         self.ev[e0 + 2].record()
-        k["interact"][bp, t](st.x, st.z, st.u, st.w, st.rho, self.p, self.vol, self.mass, nbr,
-                             cnt, lx, lz, self.kernel, h, F(self.c0), F(pb.rho0), F(self.b_eos),
-                             F(1.0 / self.gamma), F(self.sp["alpha"]), F(pb.nu), self.visc,
-                             self.ddt, F(self.sp["ddt_coefficient"]), F(pb.gravity[0]),
-                             F(pb.gravity[1]), self.corrected, self.ok, self.bmat,
-                             self.lap_form, self.lap, self.grad, self.ax, self.az, self.drho,
-                             self.mu)
+        gx, gz = F(pb.gravity[0]), F(pb.gravity[1])
+        if self.wall_eq18:  # Table 2, step 3
+            a_p = self.piston.acceleration(t) if self.piston is not None else 0.0
+            k["wall_pressure"][bp, th](st.x, st.z, self.kind, self.include, self.mass, st.rho,
+                                       *geo, self.nrm, gx, gz, F(a_p), self.kernel, h,
+                                       F(pb.rho0), F(self.min_det), F(WALL_DEN_MIN), self.p,
+                                       self.mode)
+        k["interact"][bp, th](st.x, st.z, st.u, st.w, st.rho, self.p, self.vol, self.mass,
+                              self.kind, self.moves, self.include, self.corr, *geo,
+                              self.kernel, h, F(self.c0), F(pb.rho0), F(self.b_eos),
+                              F(sp["alpha"]), F(pb.nu), self.visc, self.ddt,
+                              F(sp["ddt_coefficient"]), self.hydrostatic,
+                              *(F(c) for c in self.binomial), gx, gz, self.wall_eq18,
+                              self.bmat, self.lap_form, self.lap, self.grad, self.ax, self.az,
+                              self.drho, self.mu)
+        if self.wall_eq18 or self.detect_fs:
+            k["count_modes"][self.reduce_blocks(), th](self.mode, self.fs, self.flags)
         self.ev[e0 + 3].record()
 
     def time_step(self) -> float:
@@ -184,35 +257,61 @@ class CudaSimulation:
             dt = min(dt, 0.125 * self.h * self.h / self.pb.nu)
         return dt
 
+    def boundary_args(self, t: float) -> tuple:
+        """Arguments of :func:`.walls.prescribe` at time t: piston x0, X(t), X'(t), ..."""
+        F = self.F
+        xp, up = self.piston.state(t)[:2] if self.piston is not None else (0.0, 0.0)
+        return (self.px0, F(xp), F(up), self.piston is not None, self.floor, F(self.pb.rho0))
+
     def step(self, dt_limit: float) -> float:
-        """One symplectic step of at most ``dt_limit``; repeated if the table overflowed."""
-        k, F, g = self.k, self.F, self.grid
-        bp, t = self.blocks(self.n), self.threads
+        """One symplectic step of at most ``dt_limit`` from ``self.t``; repeated if the
+        table overflowed."""
+        k, F, g, sp, t = self.k, self.F, self.grid, self.sp, self.t
+        bp, th = self.blocks(self.n), self.threads
+        wrap = (F(g.x0), F(g.z0), F(g.lx), F(g.lz), g.px, g.pz)
+        dz_ = self.pb.damping
+        damp = ((True, F(dz_.x0), F(dz_.x1 - dz_.x0), F(dz_.lam)) if dz_ is not None
+                else (False, F(0.0), F(1.0), F(0.0)))
         while True:
-            k["reset"][1, self.threads](self.out, self.flags)
+            k["reset"][1, th](self.out, self.flags, self.n)
             s, sh, s1 = self.s, self.sh, self.s1
-            self.evaluate(s, 0)
-            fixed = self.sp["dt_fixed"]
+            self.evaluate(s, 0, t)
+            fixed = sp["dt_fixed"]
             dt = min(fixed if fixed > 0.0 else self.time_step(), dt_limit)
-            k["predictor"][bp, t](F(dt), *s.fields(), self.ax, self.az, self.drho, F(g.x0),
-                                  F(g.z0), F(g.lx), F(g.lz), *sh.fields())
-            self.evaluate(sh, 4)
-            k["corrector"][bp, t](F(dt), s.x, s.z, s.u, s.w, s.rho, sh.rho, self.ax, self.az,
-                                  self.drho, F(self.h), F(self.sp["shifting"]),
-                                  bool(self.sp["shift_velocity"]), self.cg, self.grad, F(g.x0),
-                                  F(g.z0), F(g.lx), F(g.lz), *s1.fields())
-            k["reduce_check"][self.reduce_blocks(), t](*s1.fields(), F(self.pb.rho0), self.out,
-                                                       self.flags)
+            k["predictor"][bp, th](F(dt), *s.fields(), self.ax, self.az, self.drho, self.moves,
+                                   self.kind, *self.boundary_args(t + 0.5 * dt), *wrap,
+                                   *sh.fields())
+            self.evaluate(sh, 4, t + 0.5 * dt)
+            sg = self.cg
+            if sp["shifting"] != 0.0 and self.detect_fs:  # no shift at the free surface
+                k["shifting_gradient"][bp, th](self.kind, self.fs, self.cg, self.nb.nbr,
+                                               self.nb.count, self.sg)
+                sg = self.sg
+            k["corrector"][bp, th](F(dt), s.x, s.z, s.u, s.w, s.rho, sh.rho, self.ax, self.az,
+                                   self.drho, self.moves, self.kind, F(self.h),
+                                   F(sp["shifting"]), bool(sp["shift_velocity"]), sg,
+                                   self.grad, *self.boundary_args(t + dt), *damp, *wrap,
+                                   *s1.fields())
+            k["reduce_check"][self.reduce_blocks(), th](*s1.fields(), F(self.pb.rho0), self.box,
+                                                        self.box_x, self.box_z, self.out,
+                                                        self.flags)
             self.ev[8].record()
             dev = float(self.out.copy_to_host()[2])
-            bad, worst = (int(v) for v in self.flags.copy_to_host())
+            bad, worst, outside, n18, nex, nfs = (int(v) for v in self.flags.copy_to_host())
             self.account()
             if not worst:
                 break
             self.nb.alloc(int(worst * 1.25) + 4)  # repeat the step with a larger table
             self.retries += 1
         self.s, self.s1 = s1, s
-        self.last_check = (bad, dev)
+        self.last_check = (bad, outside, dev)
+        if self.wall_eq18 or self.detect_fs:
+            st = self.stats
+            st["evaluations"] += 2
+            st["wall_eq18"] += n18
+            st["wall_extrapolated"] += nex
+            st["free_surface"] += nfs
+        self.t = t + dt
         self.steps += 1
         self.dt_min, self.dt_max = min(self.dt_min, dt), max(self.dt_max, dt)
         return dt
@@ -229,82 +328,18 @@ class CudaSimulation:
         tm["integration"] += 1e-3 * (ms[3] + ms[7])
 
     def check(self, t: float) -> None:
-        bad, dev = self.last_check
+        bad, outside, dev = self.last_check
         if bad:
             raise Diverged(t, "non-finite position, velocity or density")
+        if outside < self.n:
+            i, d = outside, self.pb.domain
+            x, z = float(self.s.x.copy_to_host()[i]), float(self.s.z.copy_to_host()[i])
+            raise Diverged(t, f"{KIND_NAMES[int(self.pb.kind[i])]} particle {i} left the "
+                              f"domain at (x, z) = ({x:.4g}, {z:.4g}); box "
+                              f"[{d.xmin:.4g}, {d.xmax:.4g}] x [{d.zmin:.4g}, {d.zmax:.4g}]")
         if dev > self.sp["max_density_ratio"]:
             raise Diverged(t, f"density deviates by {dev:.3g} of rho0 "
                               f"(limit max_density_ratio={self.sp['max_density_ratio']:g})")
-
-    # -- the whole run --------------------------------------------------------
-    def snapshot(self) -> dict[str, np.ndarray]:
-        F = self.F
-        self.k["eos_volume"][self.blocks(self.n), self.threads](
-            self.s.rho, self.mass, F(self.pb.rho0), F(self.b_eos), F(self.gamma),
-            F(self.sp["background_pressure"]), self.p, self.vol)
-        arrays = dict(zip(State.names, self.s.fields()), p=self.p)
-        return {n: a.copy_to_host().astype(np.float64) for n, a in arrays.items()}
-
-    def run(self) -> xr.Dataset:
-        """The reference's loop: steps clamped to hit the output times; ``max_steps``
-        (where the spec has it) stops early with a snapshot of the state reached."""
-        spec = self.pb.spec
-        out_times = list(spec.output_times)
-        snaps, taken = [], []
-        self.t = t = 0.0
-        status, reason, t_fail = "ok", "", math.nan
-        eps = 1e-12 * max(1.0, spec.t_end)
-        if out_times and out_times[0] <= eps:
-            snaps.append(self.snapshot())
-            taken.append(out_times.pop(0))
-        max_steps = int(self.sp.get("max_steps", 0))
-        try:
-            while t < spec.t_end - eps:
-                if max_steps and self.steps >= max_steps:
-                    # stopped by max_steps: end with a snapshot of the state reached
-                    if not taken or taken[-1] < t - eps:
-                        snaps.append(self.snapshot())
-                        taken.append(t)
-                    break
-                target = out_times[0] if out_times else spec.t_end
-                dt = self.step(target - t)
-                t = t + dt
-                if abs(target - t) <= eps:
-                    t = target
-                self.t = t
-                self.check(t)
-                if self.progress is not None:
-                    self.progress(t, self.steps)
-                if out_times and t >= out_times[0] - eps:
-                    snaps.append(self.snapshot())
-                    taken.append(out_times.pop(0))
-                if dt < 1e-9 * spec.t_end and t < spec.t_end - eps:
-                    raise Diverged(t, f"time step collapsed to {dt:.3g} s")
-        except Diverged as exc:
-            status, reason, t_fail = "diverged", exc.reason, exc.time
-        return self.dataset(snaps, taken, t, status, reason, t_fail)
-
-    def dataset(self, snaps, taken, t, status, reason, t_fail) -> xr.Dataset:
-        n = self.n
-        data = {}
-        for name in ("x", "z", "u", "w", "p", "rho"):
-            arr = np.stack([s[name] for s in snaps]) if snaps else np.zeros((0, n))
-            data[name] = (("snapshot_time", "particle"), arr)
-        data["kind"] = (("particle",), self.pb.kind.astype(np.int8))
-        attrs = {
-            "status": status, "reason": reason, "diverged_time": t_fail, "t_reached": t,
-            "steps": self.steps,
-            "dt_min": self.dt_min if self.steps else math.nan,
-            "dt_max": self.dt_max if self.steps else math.nan,
-            **{f"time_{k}": v for k, v in self.times.items()},
-            "precision": self.precision,
-            "neighbour_table_regrowths": self.retries,
-        }
-        return xr.Dataset(
-            data,
-            coords={"snapshot_time": np.asarray(taken, float), "particle": np.arange(n)},
-            attrs=attrs,
-        )
 
 
 def simulate(problem: Problem, precision: str = "float64", progress=None) -> xr.Dataset:
