@@ -30,10 +30,14 @@ def test_both_flavours_come_from_the_same_python_source():
     names = {n for n in vars(ref) if n != "flavour"}
     assert names == {n for n in vars(par) if n != "flavour"}
     assert {"build_table", "interact", "renormalisation", "predictor"} <= names
+    assert {"predictor", "corrector", "max_acceleration"} <= flavours._SERIAL
+    assert not {"build_table", "interact", "renormalisation"} & flavours._SERIAL
     for n in names:
         a, b = getattr(ref, n), getattr(par, n)
         assert a.py_func.__code__ is b.py_func.__code__, n
-        assert not a.targetoptions.get("parallel") and b.targetoptions.get("parallel"), n
+        assert not a.targetoptions.get("parallel"), n
+        # only the streaming loops marked @hot(serial=True) stay on one thread
+        assert bool(b.targetoptions.get("parallel")) == (n not in flavours._SERIAL), n
         # distinct names keep numba's on-disk caches of the two flavours apart
         assert a.py_func.__qualname__ != b.py_func.__qualname__
 

@@ -199,7 +199,7 @@ def wall_pressure(nbr, dxs, dzs, count, wk, fk, mass, rho, kind, include, nx_, n
         mode[i] = WP_EXTRAPOLATED
 
 
-@hot
+@hot(serial=True)
 def clamp_density(rho, kind, rho0):
     """Dynamic boundary particles never drop below rho0 (DualSPHysics: keeps the
     boundary from sucking fluid particles in)."""
@@ -208,7 +208,7 @@ def clamp_density(rho, kind, rho0):
             rho[i] = rho0
 
 
-@hot
+@hot(serial=True)
 def damp(dt, x, u, w, kind, x0, x1, lam):
     """v <- v max(0, 1 - dt lam s^2), s = clamp((x - x0)/(x1 - x0), 0, 1), fluid only."""
     span = x1 - x0

@@ -30,16 +30,29 @@ from numba import njit
 
 #: hot function name -> its Python source function (filled at import by ``@hot``)
 _SOURCES: dict[str, types.FunctionType] = {}
+#: hot functions the parallel flavour also runs on one thread (``@hot(serial=True)``):
+#: streaming loops of a few flops per particle (the predictor, a clamp, a maximum),
+#: which take ~0.1 ms at 30k particles on one core, less than waking a second thread
+#: for a parallel region costs
+_SERIAL: set[str] = set()
 
 #: modules whose import registers every hot function
 _MODULES = ("boundaries", "eos", "forces", "integrator", "neighbours", "operators")
 
 
-def hot(f: types.FunctionType):
-    """Compile ``f`` serially for the reference and record it for the parallel flavour."""
+def hot(f: types.FunctionType | None = None, *, serial: bool = False):
+    """Compile ``f`` serially for the reference and record it for the parallel flavour.
+
+    ``@hot(serial=True)`` marks a loop too cheap to gain from threads: the parallel
+    flavour then compiles it without ``parallel=True`` as well.
+    """
+    if f is None:
+        return functools.partial(hot, serial=serial)
     if f.__name__ in _SOURCES and _SOURCES[f.__name__] is not f:
         raise ValueError(f"two hot functions are called {f.__name__!r}")
     _SOURCES[f.__name__] = f
+    if serial:
+        _SERIAL.add(f.__name__)
     return njit(cache=True)(f)
 
 
@@ -90,5 +103,6 @@ def parallel_kernels() -> Kernels:
     """The multi-threaded flavour: each hot source compiled with ``parallel=True``
     (lazily: numba compiles on first call, or loads its cache)."""
     _register_all()
-    return Kernels("parallel", {name: njit(cache=True, parallel=True)(_parallel_copy(f))
-                                for name, f in _SOURCES.items()})
+    return Kernels("parallel", {
+        name: njit(cache=True, parallel=name not in _SERIAL)(_parallel_copy(f))
+        for name, f in _SOURCES.items()})

@@ -20,7 +20,7 @@ from numba import prange
 from .compile import hot
 
 
-@hot
+@hot(serial=True)
 def predictor(dt, x0, z0, u0, w0, rho0_, ax, az, drho, moves, x, z, u, w, rho):
     half = 0.5 * dt
     for i in prange(x0.size):
@@ -32,7 +32,7 @@ def predictor(dt, x0, z0, u0, w0, rho0_, ax, az, drho, moves, x, z, u, w, rho):
             z[i] = z0[i] + half * w0[i]
 
 
-@hot
+@hot(serial=True)
 def corrector(dt, x0, z0, u0, w0, rho_n, rho_half, ax, az, drho, moves, x, z, u, w, rho):
     for i in prange(x0.size):
         eps = -drho[i] / rho_half[i] * dt
@@ -46,7 +46,7 @@ def corrector(dt, x0, z0, u0, w0, rho_n, rho_half, ax, az, drho, moves, x, z, u,
             w[i] = wn
 
 
-@hot
+@hot(serial=True)
 def max_acceleration(ax, az, moves):
     """max |a_i| over the moving particles (0 if none)."""
     a2 = np.zeros(ax.size)
@@ -84,7 +84,7 @@ def shift(dt, h, coef, u, w, cgx, cgz, moves, carry, dudx, dudz, dwdx, dwdz, x, 
                 w[i] += ddx * dwdx[i] + ddz * dwdz[i]
 
 
-@hot
+@hot(serial=True)
 def wrap(x, lo, length):
     for i in prange(x.size):
         x[i] = lo + (x[i] - lo) % length

@@ -150,18 +150,27 @@ class NeighbourTable:
     """Reusable neighbour table that grows its stride when a particle overflows it.
 
     ``build`` is the compiled :func:`build_table` of the flavour in use (serial by
-    default); ``dtype`` the floating type of the stored dx, dz.
+    default); ``dtype`` the floating type of the stored dx, dz. Every pass over the
+    pairs streams whole rows of the table, so the stride is kept at the largest count
+    plus ``margin``: a first guess that proves too wide is trimmed once, after the
+    first build, and an overflow grows it to the new largest count plus ``margin``
+    (and rebuilds). A stride of 31 for at most 20 neighbours cost the multi-threaded
+    backend ~10 % of its step, the table being the largest stream of memory traffic.
     """
 
-    def __init__(self, n: int, stride: int = 32, build=None, dtype=np.float64):
+    def __init__(self, n: int, stride: int = 32, build=None, dtype=np.float64,
+                 margin: int = 3):
         self.n = n
         self.build = build_table if build is None else build
         self.dtype = dtype
+        self.margin = int(margin)
+        self._trimmed = False
         self._alloc(stride)
 
     def _alloc(self, stride: int) -> None:
         self.stride = stride
-        self.nbr = np.zeros((self.n, stride), np.int64)
+        # int32 indices: the table is streamed through at every pass over the pairs
+        self.nbr = np.zeros((self.n, stride), np.int32)
         self.dx = np.zeros((self.n, stride), self.dtype)
         self.dz = np.zeros((self.n, stride), self.dtype)
         self.count = np.zeros(self.n, np.int64)
@@ -174,8 +183,16 @@ class NeighbourTable:
                 self.nbr, self.dx, self.dz, self.count,
             )
             if worst <= self.stride:
-                return
-            self._alloc(int(worst * 1.25) + 4)
+                break
+            self._alloc(int(worst) + self.margin)
+        if not self._trimmed:
+            self._trimmed = True
+            keep = int(worst) + self.margin
+            if self.stride > keep:
+                self.stride = keep
+                self.nbr = np.ascontiguousarray(self.nbr[:, :keep])
+                self.dx = np.ascontiguousarray(self.dx[:, :keep])
+                self.dz = np.ascontiguousarray(self.dz[:, :keep])
 
 
 def brute_force_pairs(x, z, radius, lx=None, lz=None):
