@@ -98,3 +98,12 @@ def test_run_reports_threads_sorts_and_precision():
     assert a["threads"] == 1 and a["sorts"] == 3 and a["precision"] == "float32"
     assert res.tree["x"].dtype == np.float64  # stored in float64 whatever the precision
     assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS  # restored
+
+
+def test_wait_policy_spins_only_where_the_threads_fit_beside_the_load():
+    from backends.numba_parallel import choose_wait_policy
+
+    assert choose_wait_policy(0.1, cpus=2, threads=2) == "active"
+    assert choose_wait_policy(1.0, cpus=2, threads=2) == "passive"  # one other job
+    assert choose_wait_policy(1.0, cpus=4, threads=2) == "active"
+    assert choose_wait_policy(3.5, cpus=4, threads=2) == "passive"

@@ -17,12 +17,38 @@ import xarray as xr
 from backends.numba_ref import NumbaBackend
 from harness.registry import Capabilities
 
-# GNU OpenMP (numba's usual threading layer here) spin-waits at the end of every
-# parallel region; on a machine with more runnable threads than cores (a shared one)
-# each of the ~40 regions of a step then waits out a scheduler time slice, and two
-# threads run several times slower than one. Sleeping threads avoid that; set
-# OMP_WAIT_POLICY=active (before the first run) on a dedicated machine to spin.
-os.environ.setdefault("OMP_WAIT_POLICY", "passive")
+
+def choose_wait_policy(load: float, cpus: int, threads: int) -> str:
+    """OMP_WAIT_POLICY for GNU OpenMP (numba's usual threading layer here).
+
+    A step has ~40 short parallel regions. Between them libgomp's worker threads
+    either spin (its default, ``active``-like) or sleep (``passive``). Measured on a
+    2-core machine, Taylor-Green nx = 128, 2 threads: idle, spinning runs a step in
+    9.3-10.7 ms and sleeping in 12.0-13.3 ms (each region then waits for a thread to
+    wake); with two other solver processes running, spinning takes 44 ms and
+    sleeping 28 ms (a spinning thread holds a core another process needs). So spin
+    where the threads fit beside the recent load, sleep where they do not.
+    """
+    return "active" if load + threads <= cpus + 0.25 else "passive"
+
+
+def _set_wait_policy() -> str:
+    """Choose the policy once, at import, before any parallel region has run (libgomp
+    reads it when it starts); an OMP_WAIT_POLICY already set is left alone."""
+    if "OMP_WAIT_POLICY" not in os.environ:
+        import numba
+
+        try:
+            load = os.getloadavg()[0]
+        except OSError:
+            load = 0.0
+        cpus = os.cpu_count() or 1
+        os.environ["OMP_WAIT_POLICY"] = choose_wait_policy(
+            load, cpus, min(cpus, numba.config.NUMBA_NUM_THREADS))
+    return os.environ["OMP_WAIT_POLICY"]
+
+
+WAIT_POLICY = _set_wait_policy()
 
 
 class NumbaParallelBackend(NumbaBackend):
@@ -56,6 +82,7 @@ class NumbaParallelBackend(NumbaBackend):
         finally:
             numba.set_num_threads(before)
         ds.attrs.update(threads=threads, threading_layer=_layer(), sorts=sim.sorts,
+                        omp_wait_policy=os.environ.get("OMP_WAIT_POLICY", ""),
                         precision=str(np.dtype(dtype)))
         return ds
 

@@ -86,5 +86,8 @@ def shift(dt, h, coef, u, w, cgx, cgz, moves, carry, dudx, dudz, dwdx, dwdz, x, 
 
 @hot(serial=True)
 def wrap(x, lo, length):
+    """Periodic wrap into [lo, lo + length); only particles outside pay the modulo."""
+    hi = lo + length
     for i in prange(x.size):
-        x[i] = lo + (x[i] - lo) % length
+        if x[i] < lo or x[i] >= hi:
+            x[i] = lo + (x[i] - lo) % length
