@@ -29,7 +29,8 @@ ordinary variable time step) and measures
 
 Before the timed runs each backend and scheme runs two steps at the smallest size
 (numba compiles or loads its cache then). ``--repeat R`` keeps the fastest of R
-runs. The result is a netCDF file of kind ``perf`` (dims backend x scheme x size)
+runs, made in R rounds over every scheme, size and backend (backends innermost), so
+that the speed-up compares runs made seconds apart. The result is a netCDF file of kind ``perf`` (dims backend x scheme x size)
 that ``sph-harness report`` reads, and PNG plots beside it.
 """
 
@@ -149,21 +150,27 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "peak_memory", "max_rss", "n_particles", "steps", "wall_time", "cpu_time",
         "load_1min", "threads")}
     status = np.full(shape, "", dtype=object)
-    for ib, b in enumerate(names):
+    for b in names:  # compile or load numba's cache outside the timed runs
+        for s in schemes:
+            _time_one(b, _spec(case, s, key, values[0], 2, params, seed))
+    # repeat rounds outermost and the backends innermost, so that a shared machine's
+    # drift (measured here: +-30 % over minutes) falls on every backend alike and the
+    # speed-ups compare runs made seconds apart
+    best: dict[tuple[int, int, int], dict[str, float]] = {}
+    for _ in range(int(repeat)):
         for isch, s in enumerate(schemes):
-            warm = _spec(case, s, key, values[0], 2, params, seed)
-            _time_one(b, warm)
             for iv, v in enumerate(values):
-                best = None
-                for _ in range(int(repeat)):
+                for ib, b in enumerate(names):
                     r = _time_one(b, specs[(s, v)])
-                    if best is None or r["wall_time"] < best["wall_time"]:
-                        best = r
-                for k in num:
-                    num[k][ib, isch, iv] = best[k]
-                status[ib, isch, iv] = best["status"]
-                if progress is not None:
-                    progress(b, s, v, best)
+                    old = best.get((ib, isch, iv))
+                    if old is None or r["wall_time"] < old["wall_time"]:
+                        best[(ib, isch, iv)] = r
+    for (ib, isch, iv), r in best.items():
+        for k in num:
+            num[k][ib, isch, iv] = r[k]
+        status[ib, isch, iv] = r["status"]
+        if progress is not None:
+            progress(names[ib], schemes[isch], values[iv], r)
 
     expo = np.full(shape[:2], np.nan)
     expo_se = np.full(shape[:2], np.nan)
