@@ -30,8 +30,9 @@ ordinary variable time step) and measures
 Before the timed runs each backend and scheme runs two steps at the smallest size
 (numba compiles or loads its cache then). ``--repeat R`` keeps the fastest of R
 runs, made in R rounds over every scheme, size and backend (backends innermost), so
-that the speed-up compares runs made seconds apart. The result is a netCDF file of kind ``perf`` (dims backend x scheme x size)
-that ``sph-harness report`` reads, and PNG plots beside it.
+that the speed-up compares runs made seconds apart. The result is a netCDF file of
+kind ``perf`` (dims backend x scheme x size) that ``sph-harness report`` reads, and
+PNG plots beside it.
 """
 
 from __future__ import annotations
@@ -157,20 +158,20 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     # drift (measured here: +-30 % over minutes) falls on every backend alike and the
     # speed-ups compare runs made seconds apart
     best: dict[tuple[int, int, int], dict[str, float]] = {}
-    for _ in range(int(repeat)):
+    for rnd in range(int(repeat)):
         for isch, s in enumerate(schemes):
             for iv, v in enumerate(values):
                 for ib, b in enumerate(names):
                     r = _time_one(b, specs[(s, v)])
                     old = best.get((ib, isch, iv))
                     if old is None or r["wall_time"] < old["wall_time"]:
-                        best[(ib, isch, iv)] = r
-    for (ib, isch, iv), r in best.items():
-        for k in num:
-            num[k][ib, isch, iv] = r[k]
-        status[ib, isch, iv] = r["status"]
-        if progress is not None:
-            progress(names[ib], schemes[isch], values[iv], r)
+                        best[(ib, isch, iv)] = old = r
+                    if rnd == int(repeat) - 1:  # the point is final: store and report it
+                        for k in num:
+                            num[k][ib, isch, iv] = old[k]
+                        status[ib, isch, iv] = old["status"]
+                        if progress is not None:
+                            progress(b, s, v, old)
 
     expo = np.full(shape[:2], np.nan)
     expo_se = np.full(shape[:2], np.nan)

@@ -32,7 +32,7 @@ def choose_wait_policy(load: float, cpus: int, threads: int) -> str:
     return "active" if load + threads <= cpus + 0.25 else "passive"
 
 
-def _set_wait_policy() -> str:
+def _set_wait_policy() -> None:
     """Choose the policy once, at import, before any parallel region has run (libgomp
     reads it when it starts); an OMP_WAIT_POLICY already set is left alone."""
     if "OMP_WAIT_POLICY" not in os.environ:
@@ -45,10 +45,9 @@ def _set_wait_policy() -> str:
         cpus = os.cpu_count() or 1
         os.environ["OMP_WAIT_POLICY"] = choose_wait_policy(
             load, cpus, min(cpus, numba.config.NUMBA_NUM_THREADS))
-    return os.environ["OMP_WAIT_POLICY"]
 
 
-WAIT_POLICY = _set_wait_policy()
+_set_wait_policy()
 
 
 class NumbaParallelBackend(NumbaBackend):
