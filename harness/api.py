@@ -79,7 +79,7 @@ def verify_result(case, scheme=None, *, backend="numba", nx=None, dp=None, t_end
     specs = _specs(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
     if len(specs) < 2:
         raise SpecError("a convergence study needs at least two resolutions")
-    norms = get_case(case).norms
+    norms = get_case(case).study_norms()
     return run_study(specs, backend, norms, out, on_run=on_run,
                      progress_factory=progress_factory, executor=executor, cache=cache,
                      source=source)

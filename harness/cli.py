@@ -160,7 +160,7 @@ def _print_table(rows: list[list[str]], header: list[str], stream) -> None:
 def _norm_labels(case):
     from .cases import get_case
 
-    return list(get_case(case).norms)
+    return list(get_case(case).study_norms())
 
 
 def cmd_backends(args) -> int:

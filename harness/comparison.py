@@ -413,10 +413,10 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
 
     labels = resolve_variants(variants)
     norm_names = list(norms) if norms else list(get_case(case).norms)
-    unknown = [n for n in norm_names if n not in get_case(case).norms]
+    unknown = [n for n in norm_names if n not in get_case(case).study_norms()]
     if unknown:
         raise SpecError(f"unknown norm '{unknown[0]}' for case '{case}'; "
-                        f"known: {', '.join(get_case(case).norms)}")
+                        f"known: {', '.join(get_case(case).study_norms())}")
     specs = build_specs(case, labels, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
     tasks = [(s, backend) for lab in labels for s in specs[lab]]
     results = run_many(tasks, out, executor=executor, cache=cache, source=source,

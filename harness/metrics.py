@@ -14,6 +14,10 @@ dataclass. The formulas follow ``REFERENCES.md`` ("Verification metrics"):
 * :func:`cost_exponent` -- the exponent ``a`` of ``time ~ N^a``.
 * :func:`amplitude_phase` -- amplitude ratio and phase lag of a periodic signal
   against its reference, by harmonic least squares.
+* :func:`period_mean` -- the running one-period mean of a sampled series, which
+  removes a periodic wave and its harmonics and keeps what is slower (a mean
+  current, a seiche); :func:`l1_relative_wave_band` is eq. (22) with the
+  slow part of the error taken out.
 
 Missing samples (NaN) are ignored pairwise by the error norms: a sample counts
 only when every array involved has a value there.
@@ -36,8 +40,10 @@ __all__ = [
     "fit_order",
     "gci_two_grid",
     "l1_relative",
+    "l1_relative_wave_band",
     "l1_speed",
     "linf_peak_decay",
+    "period_mean",
     "pressure_l1",
     "three_grid",
 ]
@@ -438,3 +444,75 @@ def amplitude_phase(t, signal, reference, period: float,
         mean_reference=float(m_r),
         period=period,
     )
+
+
+# --------------------------------------------------------------------------
+# the slow part of a wave signal
+# --------------------------------------------------------------------------
+
+def period_mean(t, y, period: float) -> np.ndarray:
+    """Centred running mean of ``y`` over one ``period`` (uniform samples ``t``).
+
+    The window holds the ``n + 1`` samples from ``t - period/2`` to ``t + period/2``
+    (``n = period / dt``, an even whole number) with half weights at its two ends,
+    i.e. the trapezoidal mean over one period: it is exactly zero for ``cos`` and
+    ``sin`` of the period and of its harmonics, and leaves a constant or a slow
+    variation (a return current, a seiche of the closed flume) nearly unchanged.
+    Within half a period of either end of the series there is no whole window;
+    there the value of the nearest whole window is held (a slow signal barely
+    changes over half a period, and a one-sided mean would let the wave leak in).
+    NaN samples are left out of every window (a window with none left gives NaN).
+    """
+    period = float(period)
+    if not (math.isfinite(period) and period > 0.0):
+        raise ValueError(f"'period' = {period!r} must be positive and finite")
+    names = ("t", "y")
+    t, y = _as_float_arrays(names, (t, y))
+    if t.ndim != 1 or t.shape != y.shape:
+        raise ValueError("'t' and 'y' must be one-dimensional and of the same length")
+    if t.size < 2:
+        raise ValueError("need at least two samples for a running mean")
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    if not (step > 0.0) or np.max(np.abs(dt - step)) > 1e-6 * step:
+        raise ValueError("'t' must be uniformly spaced and increasing")
+    n = period / step
+    if abs(n - round(n)) > 1e-6 * max(n, 1.0) or round(n) < 2 or round(n) % 2:
+        raise ValueError(f"'period' = {period:g} must be an even whole number of "
+                         f"sample intervals ({step:g})")
+    n = int(round(n))
+    if t.size < n + 1:
+        raise ValueError(f"the series ({t.size} samples) is shorter than one period "
+                         f"({n + 1} samples)")
+    kernel = np.ones(n + 1)
+    kernel[0] = kernel[-1] = 0.5
+    valid = np.isfinite(y)
+    num = np.convolve(np.where(valid, y, 0.0), kernel, mode="valid")
+    den = np.convolve(valid.astype(float), kernel, mode="valid")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        whole = np.where(den > 0.0, num / np.where(den > 0.0, den, 1.0), np.nan)
+    half = n // 2
+    return np.concatenate([np.full(half, whole[0]), whole, np.full(half, whole[-1])])
+
+
+def l1_relative_wave_band(t, ref, num, period: float, select=None) -> float:
+    """Eq. (22) without the slow part of the error.
+
+    The error ``e = num - ref`` loses its running one-period mean
+    (:func:`period_mean`, taken over the whole series so that the window's first
+    samples see the half-period before it), and ``sum |e - mean_T(e)| / sum |ref|``
+    is taken over the samples ``select`` (a boolean mask; all when None). What is
+    left is the error in the wave band: amplitude, phase and shape of the wave and
+    its harmonics; what is taken out is a mean current, a seiche or a drift, which
+    a closed flume has and Stokes theory does not.
+    """
+    names = ("t", "ref", "num")
+    t, ref, num = _as_float_arrays(names, (t, ref, num))
+    if not (t.shape == ref.shape == num.shape):
+        raise ValueError("'t', 'ref' and 'num' must have the same shape")
+    err = num - ref
+    slow = period_mean(t, err, period)
+    mask = np.ones(t.shape, dtype=bool) if select is None else np.asarray(select, dtype=bool)
+    if mask.shape != t.shape:
+        raise ValueError("'select' must have the shape of 't'")
+    return l1_relative(ref[mask], (num - slow)[mask])

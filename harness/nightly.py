@@ -250,10 +250,10 @@ def load_suite(path: str | os.PathLike) -> Suite:
             try:
                 case = get_case(t["case"])
                 norms = list(t.get("norms") or case.norms)
-                bad = [n for n in norms if n not in case.norms]
+                bad = [n for n in norms if n not in case.study_norms()]
                 if bad:
                     raise SuiteError(f"{path}: unknown norm '{bad[0]}' in {where}; "
-                                     f"known: {', '.join(case.norms)}")
+                                     f"known: {', '.join(case.study_norms())}")
                 res = {"nx": t.get("nx"), "dp": t.get("dp"), "t_end": t.get("t_end"),
                        "params": t.get("params") or {}, "seed": t.get("seed", 0)}
                 if kind == "study":

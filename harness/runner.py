@@ -47,6 +47,12 @@ VARIABLE_META = {
     "l1_w": ("1", "L1 relative error of w, eq. (22)"),
     "l1_p": ("1", "L1 relative error of the mean-removed pressure"),
     "linf_peak": ("1", "relative error of the peak speed | max|v| - U e^{bt} | / U e^{bt}"),
+    "probe_l1_u": ("1", "L1 relative error of u at the probe, eq. (22)"),
+    "probe_l1_w": ("1", "L1 relative error of w at the probe, eq. (22)"),
+    "probe_l1_wave_u": ("1", "L1 relative error of u at the probe without the running "
+                             "one-period mean of the error (wave band)"),
+    "probe_l1_wave_w": ("1", "L1 relative error of w at the probe without the running "
+                             "one-period mean of the error (wave band)"),
 }
 
 
@@ -133,11 +139,26 @@ def final_norms(tree: xr.DataTree) -> dict[str, float]:
     for k in ("l1_speed", "l1_u", "l1_w", "l1_p", "linf_peak"):
         if k in root and root.sizes.get("snapshot_time", 0):
             out[k] = float(root[k].values[-1])
-    for k, v in tree.attrs.items():
-        if k.startswith("probe_l1_") or k in ("amplitude_ratio_u", "phase_lag_u",
-                                              "amplitude_ratio_w", "phase_lag_w"):
+    probe = dict(tree.attrs)
+    probe.update(_recomputed_probe_norms(tree))
+    for k, v in probe.items():
+        if k.startswith(("probe_l1_", "probe_slow_rms_")) or k in (
+                "amplitude_ratio_u", "phase_lag_u", "amplitude_ratio_w", "phase_lag_w"):
             out[k] = float(v)
     return out
+
+
+def _recomputed_probe_norms(tree: xr.DataTree) -> dict[str, float]:
+    """The case's probe norms from the stored probe series, so that a file written
+    before a norm existed has it too; {} when the file has no probes or no case."""
+    if "probes" not in tree.children or "spec_json" not in tree.attrs:
+        return {}
+    try:
+        spec = RunSpec.from_json(str(tree.attrs["spec_json"]))
+        case = get_case(spec.case)
+        return case.probe_norms(spec, tree["probes"].to_dataset())
+    except Exception:  # noqa: BLE001 - a foreign or older layout: keep the stored norms
+        return {}
 
 
 #: wall seconds between two checkpoints of a run that has somewhere to keep them

@@ -19,8 +19,10 @@ from harness.metrics import (
     fit_order,
     gci_two_grid,
     l1_relative,
+    l1_relative_wave_band,
     l1_speed,
     linf_peak_decay,
+    period_mean,
     pressure_l1,
     three_grid,
 )
@@ -367,3 +369,58 @@ def test_amplitude_phase_bad_inputs():
 def test_public_names():
     for name in metrics.__all__:
         assert hasattr(metrics, name)
+
+
+# --------------------------------------------------------------------------
+# slow part of a wave signal
+# --------------------------------------------------------------------------
+
+def test_period_mean_removes_the_wave_and_its_harmonics_and_keeps_a_slow_signal():
+    t = np.arange(0.0, 15.0 + 1e-9, 0.01)
+    period = 2.0
+    wave = np.cos(math.pi * t + 0.3) + 0.3 * np.sin(2 * math.pi * t) + 0.1 * np.cos(3 * math.pi * t)
+    assert np.abs(period_mean(t, wave, period)).max() < 1e-14
+    # a linear drift is kept exactly (the trapezoidal window is symmetric) away from the ends
+    drift = -0.02 + 0.001 * t
+    m = period_mean(t, wave + drift, period)
+    assert np.abs(m[100:-100] - drift[100:-100]).max() < 1e-14
+    # within half a period of the ends, the nearest whole window's value is held
+    assert np.all(m[:100] == m[100]) and np.all(m[-100:] == m[-101])
+    # a seiche of 12 s loses only its curvature over one period: 1 - sinc-like factor
+    slow = 0.01 * np.sin(2 * math.pi * t / 12.0)
+    ms = period_mean(t, slow, period)[100:-100]
+    w = 2 * math.pi / 12.0
+    # trapezoidal mean of sin over [t - 1, t + 1]: ~ sin(w t) * sin(w) / w
+    assert np.allclose(ms, slow[100:-100] * math.sin(w) / w, atol=2e-6)
+
+
+def test_period_mean_skips_nan_and_rejects_bad_sampling():
+    t = np.arange(0.0, 6.0 + 1e-9, 0.1)
+    y = np.full(t.size, 2.0)
+    y[10] = np.nan
+    assert np.allclose(period_mean(t, y, 1.0), 2.0)
+    with pytest.raises(ValueError, match="even whole number"):
+        period_mean(t, y, 1.05)
+    with pytest.raises(ValueError, match="uniformly spaced"):
+        period_mean(np.r_[t[:5], t[6:]], np.r_[y[:5], y[6:]], 1.0)
+    with pytest.raises(ValueError, match="shorter than one period"):
+        period_mean(t[:5], y[:5], 1.0)
+    with pytest.raises(ValueError, match="positive"):
+        period_mean(t, y, -1.0)
+
+
+def test_l1_wave_band_drops_a_return_current_and_keeps_amplitude_and_phase_errors():
+    t = np.arange(0.0, 15.0 + 1e-9, 0.01)
+    sel = t >= 5.0
+    ref = 0.2 * np.cos(math.pi * t) + 0.03 * np.cos(2 * math.pi * t)
+    current = -0.017
+    # a pure return current: eq. (22) sees it, the wave band does not
+    assert l1_relative(ref[sel], ref[sel] + current) > 0.1
+    assert l1_relative_wave_band(t, ref, ref + current, 2.0, select=sel) < 1e-14
+    # a wave 10 % low and 0.05 s late is all wave band: both norms agree
+    late = 0.9 * (0.2 * np.cos(math.pi * (t - 0.05)) + 0.03 * np.cos(2 * math.pi * (t - 0.05)))
+    full = l1_relative(ref[sel], late[sel])
+    assert l1_relative_wave_band(t, ref, late, 2.0, select=sel) == pytest.approx(full, rel=1e-12)
+    # both together: the wave band recovers the wave-only error
+    assert l1_relative_wave_band(t, ref, late + current, 2.0, select=sel) == pytest.approx(
+        full, rel=1e-12)

@@ -405,6 +405,40 @@ def test_probe_norms_separate_amplitude_and_phase():
     assert out["probe_mean_u"] == pytest.approx(-0.017, rel=1e-9)
     assert 0.2 < out["probe_l1_u"] < 0.4
     assert math.isnan(out["probe_l1_w"]) and math.isnan(out["amplitude_ratio_w"])
+    # the wave-band norm drops the constant -0.017 and keeps the amplitude and phase error
+    sel = (t >= 5.0 - 1e-9) & (t <= 15.0 + 1e-9)
+    wave_err = 0.8 * 0.2 * np.cos(math.pi * (t - lag)) - wv_u
+    assert out["probe_l1_wave_u"] == pytest.approx(
+        np.abs(wave_err[sel]).sum() / np.abs(wv_u[sel]).sum(), rel=1e-9)
+    assert out["probe_l1_wave_u"] < out["probe_l1_u"]
+    assert out["probe_slow_rms_u"] == pytest.approx(0.017, rel=1e-6)
+    assert math.isnan(out["probe_l1_wave_w"])
+
+
+def test_final_norms_recompute_probe_norms_of_an_older_file():
+    """A run file written before a probe norm existed still reports it (from its probes)."""
+    from harness.runner import final_norms
+
+    spec = make_spec("wavemaker", t_end=15.0)
+    t = np.arange(0.0, 15.0 + 1e-9, 0.01)
+    ref = 0.2 * np.cos(math.pi * t)
+    slow = -0.02 + 0.01 * np.sin(2 * math.pi * t / 12.0)  # return current + seiche
+    probes = xr.Dataset({
+        "u": (("time", "probe"), (ref + slow)[:, None]),
+        "u_ref": (("time", "probe"), ref[:, None]),
+        "w": (("time", "probe"), (0.9 * ref)[:, None]),
+        "w_ref": (("time", "probe"), ref[:, None]),
+    }, coords={"time": t, "probe": [0]})
+    tree = xr.DataTree(xr.Dataset(attrs={"spec_json": spec.to_json(), "probe_l1_u": 0.5}),
+                       children={"probes": xr.DataTree(probes)})
+    norms = final_norms(tree)
+    # recomputed from the series (sum |slow| / sum |ref| ~ 0.16), not the stored 0.5
+    assert norms["probe_l1_u"] == pytest.approx(
+        np.abs(slow[500:]).sum() / np.abs(ref[500:]).sum(), rel=1e-9)
+    # what is left once the slow part is out: the seiche's curvature over one period
+    assert norms["probe_l1_wave_u"] < 0.02 * norms["probe_l1_u"]
+    assert norms["probe_l1_wave_w"] == pytest.approx(0.1, rel=1e-9)
+    assert norms["probe_l1_w"] == pytest.approx(0.1, rel=1e-9)
 
 
 # --------------------------------------------------------------------------

@@ -25,6 +25,14 @@ class Case:
     scheme_defaults: ClassVar[dict[str, Any]] = {}
     #: which error norms a verification study of this case reports
     norms: ClassVar[tuple[str, ...]] = ()
+    #: further norms a study fits and prints beside them, to show where the error
+    #: comes from (nightly thresholds and comparisons use ``norms``)
+    diagnostic_norms: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def study_norms(cls) -> tuple[str, ...]:
+        """``norms`` then ``diagnostic_norms``: what a verification study fits."""
+        return tuple(cls.norms) + tuple(n for n in cls.diagnostic_norms if n not in cls.norms)
 
     def default_c0(self, p: Mapping[str, Any]) -> float:
         raise NotImplementedError

@@ -60,7 +60,11 @@ Probes and reference
     amplitude ratio and phase lag do not (they fit a mean separately), and
     ``probe_mean_u`` records it. Norms (eq. (22)) are taken over the settled window
     [window_start, window_end] (default 5 s to 15 s, five periods after the
-    transient).
+    transient). Beside them, ``probe_l1_wave_*`` is eq. (22) with the running
+    one-period mean of the error removed (:func:`harness.metrics.l1_relative_wave_band`):
+    the error of the wave itself, without the return current and the slow seiche
+    of the closed flume (its round trip 2 L / sqrt(g d) is about 12 s here), whose
+    size ``probe_slow_rms_*`` gives (root mean square of that running mean).
 """
 
 from __future__ import annotations
@@ -153,6 +157,8 @@ class WavemakerCase(Case):
     # DualSPHysics's standard setup (SS): artificial viscosity, Fourtakas density diffusion
     scheme_defaults = {"viscosity": "artificial", "ddt": "fourtakas"}
     norms = ("probe_l1_u", "probe_l1_w")
+    # eq. (22) without the closed flume's return current and seiche (module doc)
+    diagnostic_norms = ("probe_l1_wave_u", "probe_l1_wave_w")
 
     def default_c0(self, p):
         return p["coefsound"] * math.sqrt(p["gravity"] * p["depth"])
@@ -354,4 +360,19 @@ class WavemakerCase(Case):
             out[f"amplitude_ratio_{name}"] = ratio
             out[f"phase_lag_{name}"] = lag
             out[f"probe_mean_{name}"] = mean
+            out.update(self._slow_part(name, t, sel, probes[name].values[:, 0],
+                                       probes[f"{name}_ref"].values[:, 0], p["period"]))
         return out
+
+    @staticmethod
+    def _slow_part(name, t, sel, num, ref, period) -> dict[str, float]:
+        """``probe_l1_wave_<name>`` and ``probe_slow_rms_<name>`` (see the module doc)."""
+        try:
+            slow = metrics.period_mean(t, num - ref, period)
+            wave = metrics.l1_relative_wave_band(t, ref, num, period, select=sel)
+            s = slow[sel]
+            s = s[np.isfinite(s)]
+            rms = float(np.sqrt(np.mean(s * s))) if s.size else math.nan
+        except ValueError:  # too short a series, a period not on the sampling grid
+            wave = rms = math.nan
+        return {f"probe_l1_wave_{name}": wave, f"probe_slow_rms_{name}": rms}

@@ -28,6 +28,8 @@ _METRIC_LABELS = {
     "probe_l1_u": "L1 relative error of u at the probe",
     "probe_l1_w": "L1 relative error of w at the probe",
     "probe_l1_eta": "L1 relative error of eta at the probe",
+    "probe_l1_wave_u": "L1 of u at the probe, slow part removed",
+    "probe_l1_wave_w": "L1 of w at the probe, slow part removed",
 }
 
 
