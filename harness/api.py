@@ -63,26 +63,31 @@ def verify(case: str, scheme: str | None = None, *, backend: str = "numba",
            nx: Sequence[int] | None = None, dp: Sequence[float] | None = None,
            t_end: float | None = None, variant: str | None = None,
            params: dict[str, Any] | None = None, out: str | Path | None = None,
-           seed: int = 0, executor=None, cache: bool = True) -> xr.Dataset:
+           seed: int = 0, executor=None, cache: bool = True, window=None) -> xr.Dataset:
     """Run a convergence study and return the study Dataset (norms per ``dp``, fitted
     orders per ``metric``). Writes the run and study files under ``out``; runs already
-    finished there (same spec, backend and versions) are loaded, not rerun."""
+    finished there (same spec, backend and versions) are loaded, not rerun.
+    ``window`` = (start, end) takes the probe norms over that window of the stored
+    series instead of each run's own (nothing is rerun for it)."""
     return verify_result(case, scheme, backend=backend, nx=nx, dp=dp, t_end=t_end,
                          variant=variant, params=params, out=out, seed=seed,
-                         executor=executor, cache=cache).dataset
+                         executor=executor, cache=cache, window=window).dataset
 
 
 def verify_result(case, scheme=None, *, backend="numba", nx=None, dp=None, t_end=None,
                   variant=None, params=None, out=None, seed=0, progress_factory=None,
                   on_run=None, executor=None, cache: bool = True,
-                  source: str = "") -> StudyResult:
+                  source: str = "", window=None) -> StudyResult:
     specs = _specs(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
     if len(specs) < 2:
         raise SpecError("a convergence study needs at least two resolutions")
+    from .runner import check_window_for
+
+    window = check_window_for(specs, window)
     norms = get_case(case).study_norms()
     return run_study(specs, backend, norms, out, on_run=on_run,
                      progress_factory=progress_factory, executor=executor, cache=cache,
-                     source=source)
+                     source=source, window=window)
 
 
 def compare(case: str, variants: str | Sequence[str] = "table3", **kwargs):

@@ -91,6 +91,10 @@ def _common(multi: bool, single_variant: bool = True) -> argparse.ArgumentParser
     if multi:
         p.add_argument("--nx", type=_list(int), help="particles per side, comma-separated")
         p.add_argument("--dp", type=_list(float), help="particle spacings, comma-separated")
+        p.add_argument("--window", type=_list(float), default=None, metavar="START,END",
+                       help="take the probe norms over START..END s of the stored series "
+                            "(runs are found and kept with their own window; nothing is "
+                            "rerun for this)")
     else:
         p.add_argument("--nx", type=int, help="particles per side")
         p.add_argument("--dp", type=float, help="particle spacing in metres")
@@ -254,7 +258,7 @@ def cmd_verify(args) -> int:
                             dp=args.dp, t_end=args.t_end, variant=args.variant,
                             params=dict(args.params), out=args.out, seed=args.seed,
                             progress_factory=_progress_factory(args), executor=executor,
-                            cache=args.cache,
+                            cache=args.cache, window=args.window,
                             on_run=None if args.jobs is None and args.dask is None
                             else _on_run_printer(args, sys.stderr))
     finally:
@@ -309,7 +313,7 @@ def cmd_compare(args) -> int:
                       progress_factory=_progress_factory(args) if args.jobs is None
                       and args.dask is None else None,
                       on_run=_on_run_printer(args, sys.stderr),
-                      plots=not args.no_plots)
+                      plots=not args.no_plots, window=args.window)
     finally:
         executor.close()
     print(res.table, file=out)

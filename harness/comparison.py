@@ -371,17 +371,27 @@ def build_specs(case: str, labels: Sequence[str], *, nx=None, dp=None, t_end=Non
 
 
 def finish_comparison(case: str, labels: Sequence[str], runs: dict[str, list[RunResult]],
-                      norm_names: Sequence[str], out=None, plots: bool = True
-                      ) -> CompareResult:
-    """Dataset, file, tables and figures of finished runs (used by nightly too)."""
+                      norm_names: Sequence[str], out=None, plots: bool = True,
+                      window=None) -> CompareResult:
+    """Dataset, file, tables and figures of finished runs (used by nightly too);
+    ``window`` = (start, end) re-evaluates the probe norms over that window of the
+    stored series (:func:`harness.runner.rescored`)."""
+    from .runner import check_window, rescored
+
+    window = check_window(window)
+    runs = {lab: [rescored(r, window) for r in rs] for lab, rs in runs.items()}
     ds = comparison_dataset(labels, runs, norm_names)
+    if window is not None:
+        ds.attrs["norm_window"] = f"{window[0]:g},{window[1]:g}"
     all_runs = [r for lab in labels for r in runs[lab]]
     table = comparison_table(ds)
     res = CompareResult(ds, None, all_runs, table=table)
     if out is not None:
         out = Path(out)
-        stem = comparison_stem(case, str(ds.attrs["backend"]),
-                               [r.spec.content_hash() for r in all_runs])
+        hashes = [r.spec.content_hash() for r in all_runs]
+        if window is not None:
+            hashes.append(f"window={window[0]!r},{window[1]!r}")
+        stem = comparison_stem(case, str(ds.attrs["backend"]), hashes)
         res.path = storage.write_result(ds, out / f"{stem}.nc", kind="comparison")
         from .executor import _write_text_atomic
 
@@ -400,7 +410,7 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
             norms: Sequence[str] | None = None, executor=None, cache: bool = True,
             source: str = "", progress_factory=None,
             on_run: Callable[[RunResult], None] | None = None,
-            plots: bool = True) -> CompareResult:
+            plots: bool = True, window=None) -> CompareResult:
     """Run every variant at every resolution and compare them.
 
     >>> res = harness.compare("taylor_green", "SS,case4", nx=[16, 32, 64], t_end=0.2,
@@ -418,6 +428,9 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
         raise SpecError(f"unknown norm '{unknown[0]}' for case '{case}'; "
                         f"known: {', '.join(get_case(case).study_norms())}")
     specs = build_specs(case, labels, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
+    from .runner import check_window_for
+
+    window = check_window_for([s for lab in labels for s in specs[lab]], window)
     tasks = [(s, backend) for lab in labels for s in specs[lab]]
     results = run_many(tasks, out, executor=executor, cache=cache, source=source,
                        progress_factory=progress_factory, on_run=on_run)
@@ -426,4 +439,4 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
     for lab in labels:
         runs[lab] = results[i:i + len(specs[lab])]
         i += len(specs[lab])
-    return finish_comparison(case, labels, runs, norm_names, out, plots)
+    return finish_comparison(case, labels, runs, norm_names, out, plots, window=window)

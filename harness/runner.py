@@ -10,6 +10,7 @@ the time and reason; in both cases the completed snapshots are kept.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import math
 import time
@@ -142,10 +143,66 @@ def final_norms(tree: xr.DataTree) -> dict[str, float]:
     probe = dict(tree.attrs)
     probe.update(_recomputed_probe_norms(tree))
     for k, v in probe.items():
-        if k.startswith(("probe_l1_", "probe_slow_rms_")) or k in (
-                "amplitude_ratio_u", "phase_lag_u", "amplitude_ratio_w", "phase_lag_w"):
+        if _is_probe_norm(k):
             out[k] = float(v)
     return out
+
+
+def _is_probe_norm(k: str) -> bool:
+    return k.startswith(("probe_l1_", "probe_slow_rms_")) or k in (
+        "amplitude_ratio_u", "phase_lag_u", "amplitude_ratio_w", "phase_lag_w")
+
+
+def check_window(window) -> tuple[float, float] | None:
+    """A probe-norm window ``(start, end)`` in seconds, checked; None passes through."""
+    if window is None:
+        return None
+    try:
+        start, end = (float(v) for v in window)
+    except (TypeError, ValueError):
+        raise HarnessError(f"the norm window {window!r} must be two numbers START,END") from None
+    if not (math.isfinite(start) and math.isfinite(end) and 0.0 <= start < end):
+        raise HarnessError(f"the norm window {start:g},{end:g} must satisfy 0 <= START < END")
+    return start, end
+
+
+def check_window_for(specs, window) -> tuple[float, float] | None:
+    """:func:`check_window`, and that every spec has probe norms and lasts to its end
+    (called before anything runs, so a bad window costs no simulation)."""
+    window = check_window(window)
+    if window is None:
+        return None
+    for spec in specs:
+        if "window_start" not in spec.case_params:
+            raise HarnessError(f"case '{spec.case}' has no probe norms to take over a window")
+        if window[1] > spec.t_end + 1e-9:
+            raise HarnessError(f"the norm window ends at {window[1]:g} s, after the run's end "
+                               f"t_end = {spec.t_end:g} s")
+    return window
+
+
+def rescored(res: RunResult, window) -> RunResult:
+    """``res`` with its probe norms re-evaluated over ``window`` = (start, end) seconds
+    from the stored probe series, without rerunning (the run keeps its own spec and
+    file; only ``norms`` changes). A diverged or failed run is returned as it is."""
+    window = check_window(window)
+    if window is None or res.status != "ok":
+        return res
+    start, end = window
+    spec = res.spec
+    if "window_start" not in spec.case_params:
+        raise HarnessError(f"case '{spec.case}' has no probe norms to take over a window")
+    if "probes" not in res.tree.children:
+        raise HarnessError(f"run file {res.path}: no probe series to evaluate a window on")
+    if end > spec.t_end + 1e-9:
+        raise HarnessError(f"the norm window ends at {end:g} s, after the run's end "
+                           f"t_end = {spec.t_end:g} s")
+    moved = dataclasses.replace(spec, case_params={**spec.case_params, "window_start": start,
+                                                   "window_end": end})
+    fresh = get_case(spec.case).probe_norms(moved, res.tree["probes"].to_dataset())
+    norms = {k: v for k, v in res.norms.items() if not _is_probe_norm(k)}
+    norms.update({k: float(v) for k, v in fresh.items() if _is_probe_norm(k)})
+    return dataclasses.replace(res, norms=norms)
 
 
 def _recomputed_probe_norms(tree: xr.DataTree) -> dict[str, float]:

@@ -128,25 +128,41 @@ def study_path(out_dir, spec: RunSpec, backend: str, hashes: Sequence[str]) -> P
 def run_study(specs: Sequence[RunSpec], backend: str, norm_names: Sequence[str],
               out_dir=None, on_run: Callable[[RunResult], None] | None = None,
               progress_factory=None, *, executor=None, cache: bool = True,
-              source: str = "") -> StudyResult:
+              source: str = "", window=None) -> StudyResult:
     """Run (or load from the cache under ``out_dir``) every spec on ``backend`` through
     the executor (:mod:`harness.executor`; in-process by default), then fit the orders
-    and write the study file under ``out_dir``."""
+    (over the probe-norm ``window``, when given) and write the study file under
+    ``out_dir``."""
     from .executor import run_many
 
     runs = run_many([(s, backend) for s in specs], out_dir, executor=executor, cache=cache,
                     source=source, progress_factory=progress_factory, on_run=on_run)
-    return study_from_runs(runs, norm_names, out_dir)
+    return study_from_runs(runs, norm_names, out_dir, window=window)
 
 
 def study_from_runs(runs: Sequence[RunResult], norm_names: Sequence[str],
-                    out_dir=None) -> StudyResult:
-    """The study of finished runs of one spec at several resolutions (and its file)."""
+                    out_dir=None, window=None) -> StudyResult:
+    """The study of finished runs of one spec at several resolutions (and its file).
+
+    ``window`` = (start, end) re-evaluates the probe norms over that time window
+    from the stored series (:func:`harness.runner.rescored`); the study records it
+    as ``norm_window`` and its file name carries it.
+    """
+    from .runner import check_window, rescored
+
+    window = check_window(window)
+    runs = [rescored(r, window) for r in runs]
     ds = study_dataset(runs, norm_names)
+    if window is not None:
+        ds.attrs["norm_window"] = f"{window[0]:g},{window[1]:g}"
+        ds.attrs["norm_window_note"] = ("probe norms re-evaluated over this window from the "
+                                        "stored series; each run's own window is in its spec")
     path = None
     if out_dir is not None:
         first = runs[0]
-        path = study_path(out_dir, first.spec, first.backend,
-                          [r.spec.content_hash() for r in runs])
+        hashes = [r.spec.content_hash() for r in runs]
+        if window is not None:
+            hashes.append(f"window={window[0]!r},{window[1]!r}")
+        path = study_path(out_dir, first.spec, first.backend, hashes)
         storage.write_study(ds, path)
     return StudyResult(ds, path, list(runs))

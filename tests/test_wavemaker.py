@@ -573,3 +573,54 @@ def test_standard_scheme_refuses_shifting_with_a_free_surface():
     spec = make_spec("wavemaker", "standard", overrides={"shifting": -2.0})
     with pytest.raises(CapabilityError, match="shifting"):
         get_backend("numba").check(spec)
+
+
+def _probe_run(spec, u, u_ref, status="ok"):
+    from harness.runner import RunResult
+
+    t = np.arange(0.0, spec.t_end + 1e-9, 0.01)
+    probes = xr.Dataset({"u": (("time", "probe"), u(t)[:, None]),
+                         "u_ref": (("time", "probe"), u_ref(t)[:, None])},
+                        coords={"time": t, "probe": [0]})
+    tree = xr.DataTree(xr.Dataset(attrs={"spec_json": spec.to_json()}),
+                       children={"probes": xr.DataTree(probes)})
+    norms = {"probe_l1_u": 99.0, "other_metric": 7.0}
+    return RunResult(spec, "numba", tree, None, status, "", norms)
+
+
+def test_rescored_takes_the_probe_norms_over_another_window_of_the_stored_series():
+    from harness.errors import HarnessError
+    from harness.runner import rescored
+
+    spec = make_spec("wavemaker", t_end=15.0)
+    ref = lambda t: 0.2 * np.cos(math.pi * t)
+    # right until 9 s, then 20 % low: the default window 5-15 s sees part of it
+    num = lambda t: np.where(t < 9.0, 1.0, 0.8) * ref(t)
+    res = _probe_run(spec, num, ref)
+    early, late = rescored(res, (5.0, 8.0)), rescored(res, (10.0, 15.0))
+    assert early.norms["probe_l1_u"] < 1e-12
+    assert late.norms["probe_l1_u"] == pytest.approx(0.2, rel=1e-12)
+    assert late.norms["amplitude_ratio_u"] == pytest.approx(0.8, rel=1e-9)
+    assert late.norms["other_metric"] == 7.0 and late.spec == spec  # the run is unchanged
+    assert rescored(res, None) is res
+    diverged = _probe_run(spec, num, ref, status="diverged")
+    assert rescored(diverged, (5.0, 8.0)) is diverged
+    with pytest.raises(HarnessError, match="after the run's end"):
+        rescored(res, (5.0, 16.0))
+    with pytest.raises(HarnessError, match="START < END"):
+        rescored(res, (9.0, 5.0))
+
+
+def test_study_over_a_window_records_it_and_keeps_the_default_study(tmp_path):
+    from harness.study import study_from_runs
+
+    specs = [make_spec("wavemaker", dp=d, t_end=15.0) for d in (0.08, 0.04)]
+    ref = lambda t: 0.2 * np.cos(math.pi * t)
+    runs = [_probe_run(s, (lambda t, a=a: np.where(t < 9.0, 1.0 - a, 1.0 - 2 * a) * ref(t)), ref)
+            for s, a in zip(specs, (0.2, 0.1))]
+    whole = study_from_runs(runs, ["probe_l1_u"], tmp_path)
+    early = study_from_runs(runs, ["probe_l1_u"], tmp_path, window=(5.0, 9.0))
+    assert whole.path != early.path and whole.path.exists() and early.path.exists()
+    assert early.dataset.attrs["norm_window"] == "5,9"
+    # over 5-9 s the error halves with dp: order one, recovered from the stored series
+    assert float(early.dataset["order"].sel(metric="probe_l1_u")) == pytest.approx(1.0, abs=1e-9)
