@@ -18,6 +18,8 @@ dataclass. The formulas follow ``REFERENCES.md`` ("Verification metrics"):
   removes a periodic wave and its harmonics and keeps what is slower (a mean
   current, a seiche); :func:`l1_relative_wave_band` is eq. (22) with the
   slow part of the error taken out.
+* :func:`incident_reflected` -- the incident and reflected first harmonics at a
+  point from the elevation and the horizontal velocity there (linear theory).
 
 Missing samples (NaN) are ignored pairwise by the error norms: a sample counts
 only when every array involved has a value there.
@@ -38,6 +40,8 @@ __all__ = [
     "amplitude_phase",
     "cost_exponent",
     "fit_order",
+    "incident_reflected",
+    "IncidentReflected",
     "gci_two_grid",
     "l1_relative",
     "l1_relative_wave_band",
@@ -516,3 +520,53 @@ def l1_relative_wave_band(t, ref, num, period: float, select=None) -> float:
     if mask.shape != t.shape:
         raise ValueError("'select' must have the shape of 't'")
     return l1_relative(ref[mask], (num - slow)[mask])
+
+
+# --------------------------------------------------------------------------
+# incident and reflected waves at one point
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class IncidentReflected:
+    """First-harmonic amplitudes (of the elevation) of the waves travelling in +x
+    (``incident``) and -x (``reflected``) at one point, and ``reflection`` =
+    reflected / incident."""
+
+    incident: float
+    reflected: float
+    reflection: float
+
+
+def incident_reflected(t, eta, u, period: float, transfer: float) -> IncidentReflected:
+    """Split the first harmonic at a point into incident and reflected waves.
+
+    Linear theory: a wave of elevation ``a cos(k x - w t)`` has horizontal velocity
+    ``G a cos(k x - w t)`` at height z, ``G = w cosh(k z) / sinh(k d)``
+    (``transfer``), and a wave travelling the other way has ``-G``. With the complex
+    first harmonics ``E`` of ``eta`` and ``U`` of ``u`` (harmonic least squares
+    with mean and second harmonic, as :func:`amplitude_phase`), the incident part is
+    ``(E + U / G) / 2`` and the reflected part ``(E - U / G) / 2``. A velocity whose
+    ratio to the elevation is off for another reason (a wrong vertical profile)
+    shows up here as reflection too, so read it as an apparent reflection.
+    Samples where any array is NaN are dropped.
+    """
+    period, transfer = float(period), float(transfer)
+    if not (math.isfinite(period) and period > 0.0):
+        raise ValueError(f"'period' = {period!r} must be positive and finite")
+    if not (math.isfinite(transfer) and transfer > 0.0):
+        raise ValueError(f"'transfer' = {transfer!r} must be positive and finite")
+    names = ("t", "eta", "u")
+    t, eta, u = _pairwise_valid(names, _as_float_arrays(names, (t, eta, u)))
+    omega = 2.0 * math.pi / period
+    a = np.column_stack([np.ones_like(t), np.cos(omega * t), np.sin(omega * t),
+                         np.cos(2 * omega * t), np.sin(2 * omega * t)])
+    if t.size < a.shape[1]:
+        raise ValueError(f"need at least {a.shape[1]} valid samples, got {t.size}")
+    coef, _, rank, _ = np.linalg.lstsq(a, np.column_stack([eta, u]), rcond=None)
+    if rank < a.shape[1]:
+        raise ValueError("the samples do not determine the harmonics")
+    e = complex(coef[1, 0], -coef[2, 0])
+    v = complex(coef[1, 1], -coef[2, 1]) / transfer
+    inc, ref = abs(e + v) / 2.0, abs(e - v) / 2.0
+    return IncidentReflected(incident=inc, reflected=ref,
+                             reflection=ref / inc if inc > 0.0 else math.nan)

@@ -150,7 +150,8 @@ def final_norms(tree: xr.DataTree) -> dict[str, float]:
 
 def _is_probe_norm(k: str) -> bool:
     return k.startswith(("probe_l1_", "probe_slow_rms_")) or k in (
-        "amplitude_ratio_u", "phase_lag_u", "amplitude_ratio_w", "phase_lag_w")
+        "amplitude_ratio_u", "phase_lag_u", "amplitude_ratio_w", "phase_lag_w",
+        "probe_reflection", "probe_incident_ratio")
 
 
 def check_window(window) -> tuple[float, float] | None:

@@ -18,6 +18,7 @@ from harness.metrics import (
     cost_exponent,
     fit_order,
     gci_two_grid,
+    incident_reflected,
     l1_relative,
     l1_relative_wave_band,
     l1_speed,
@@ -424,3 +425,24 @@ def test_l1_wave_band_drops_a_return_current_and_keeps_amplitude_and_phase_error
     # both together: the wave band recovers the wave-only error
     assert l1_relative_wave_band(t, ref, late + current, 2.0, select=sel) == pytest.approx(
         full, rel=1e-12)
+
+
+def test_incident_reflected_recovers_a_partial_standing_wave():
+    t = np.arange(0.0, 10.0 + 1e-9, 0.01)
+    omega, kx, gain = math.pi, 1.37 * 6.0, 1.9
+    a, r, phi = 0.075, 0.06, 0.8
+    inc = a * np.cos(kx - omega * t)
+    refl = r * a * np.cos(kx + omega * t + phi)
+    # a mean current and a second harmonic change neither amplitude
+    eta = inc + refl + 0.01 * np.cos(2 * (kx - omega * t))
+    u = gain * (inc - refl) - 0.02 + 0.05 * np.sin(2 * omega * t)
+    res = incident_reflected(t, eta, u, 2.0, gain)
+    assert res.incident == pytest.approx(a, rel=1e-10)
+    assert res.reflected == pytest.approx(r * a, rel=1e-9)
+    assert res.reflection == pytest.approx(r, rel=1e-9)
+    # a progressive wave has none; with the velocity's gain wrong it reads as reflection
+    assert incident_reflected(t, inc, gain * inc, 2.0, gain).reflection < 1e-12
+    assert incident_reflected(t, inc, 0.9 * gain * inc, 2.0, gain).reflection == pytest.approx(
+        0.1 / 1.9, rel=1e-9)
+    with pytest.raises(ValueError, match="transfer"):
+        incident_reflected(t, eta, u, 2.0, 0.0)

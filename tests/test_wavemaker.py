@@ -624,3 +624,25 @@ def test_study_over_a_window_records_it_and_keeps_the_default_study(tmp_path):
     assert early.dataset.attrs["norm_window"] == "5,9"
     # over 5-9 s the error halves with dp: order one, recovered from the stored series
     assert float(early.dataset["order"].sel(metric="probe_l1_u")) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_probe_norms_split_a_reflected_wave_from_the_incident_one():
+    """A 5 % reflected wave at the probe: eta and u of theory plus it, in linear theory."""
+    from references import wavenumber
+
+    spec = make_spec("wavemaker", t_end=15.0)
+    p = spec.case_params
+    t = np.arange(0.0, 15.0 + 1e-9, 0.01)
+    omega, d, z = 2 * math.pi / p["period"], p["depth"], p["probe_z"]
+    k = wavenumber(p["period"], d, p["gravity"])
+    gain = omega * math.cosh(k * z) / math.sinh(k * d)
+    a = p["wave_height"] / 2
+    inc = a * np.cos(k * p["probe_x"] - omega * t)
+    refl = 0.05 * a * np.cos(k * p["probe_x"] + omega * t + 1.1)
+    col = lambda v: (("time", "probe"), v[:, None])
+    ds = xr.Dataset({"eta": col(0.95 * inc + refl), "eta_ref": col(inc),
+                     "u": col(gain * (0.95 * inc - refl)), "u_ref": col(gain * inc)},
+                    coords={"time": t, "probe": [0], "probe_z": ("probe", [z])})
+    out = CASE.probe_norms(spec, ds)
+    assert out["probe_reflection"] == pytest.approx(0.05 / 0.95, rel=1e-9)
+    assert out["probe_incident_ratio"] == pytest.approx(0.95, rel=1e-9)

@@ -65,6 +65,10 @@ Probes and reference
     the error of the wave itself, without the return current and the slow seiche
     of the closed flume (its round trip 2 L / sqrt(g d) is about 12 s here), whose
     size ``probe_slow_rms_*`` gives (root mean square of that running mean).
+    ``probe_reflection`` splits the first harmonic of eta and u at the probe into
+    waves travelling in +x and -x (linear theory, :func:`harness.metrics.incident_reflected`):
+    the part reflected by the damping zone and the far wall, which the theory has not;
+    ``probe_incident_ratio`` is the incident wave's amplitude against the theory's.
 """
 
 from __future__ import annotations
@@ -362,7 +366,28 @@ class WavemakerCase(Case):
             out[f"probe_mean_{name}"] = mean
             out.update(self._slow_part(name, t, sel, probes[name].values[:, 0],
                                        probes[f"{name}_ref"].values[:, 0], p["period"]))
+        out.update(self._reflection(p, t, sel, probes))
         return out
+
+    @staticmethod
+    def _reflection(p, t, sel, probes) -> dict[str, float]:
+        """``probe_reflection`` (apparent reflected / incident first harmonic from eta
+        and u at probe_x) and ``probe_incident_ratio`` (incident / the theory's)."""
+        if not all(v in probes for v in ("eta", "u", "eta_ref", "u_ref")):
+            return {}
+        d, g, z = p["depth"], p["gravity"], float(probes["probe_z"].values[0]) \
+            if "probe_z" in probes.coords else p["probe_z"]
+        k = wavenumber(p["period"], d, g)
+        gain = 2.0 * math.pi / p["period"] * math.cosh(k * z) / math.sinh(k * d)
+        try:
+            sim = metrics.incident_reflected(t[sel], probes["eta"].values[sel, 0],
+                                             probes["u"].values[sel, 0], p["period"], gain)
+            ref = metrics.incident_reflected(t[sel], probes["eta_ref"].values[sel, 0],
+                                             probes["u_ref"].values[sel, 0], p["period"], gain)
+            return {"probe_reflection": sim.reflection,
+                    "probe_incident_ratio": sim.incident / ref.incident}
+        except (ValueError, ZeroDivisionError):
+            return {"probe_reflection": math.nan, "probe_incident_ratio": math.nan}
 
     @staticmethod
     def _slow_part(name, t, sel, num, ref, period) -> dict[str, float]:
