@@ -141,7 +141,7 @@ def final_norms(tree: xr.DataTree) -> dict[str, float]:
         if k in root and root.sizes.get("snapshot_time", 0):
             out[k] = float(root[k].values[-1])
     probe = dict(tree.attrs)
-    probe.update(_recomputed_probe_norms(tree))
+    probe.update(probe_norms_of(tree))
     for k, v in probe.items():
         if _is_probe_norm(k):
             out[k] = float(v)
@@ -206,7 +206,7 @@ def rescored(res: RunResult, window) -> RunResult:
     return dataclasses.replace(res, norms=norms)
 
 
-def _recomputed_probe_norms(tree: xr.DataTree) -> dict[str, float]:
+def probe_norms_of(tree: xr.DataTree) -> dict[str, float]:
     """The case's probe norms from the stored probe series, so that a file written
     before a norm existed has it too; {} when the file has no probes or no case."""
     if "probes" not in tree.children or "spec_json" not in tree.attrs:

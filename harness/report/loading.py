@@ -140,6 +140,11 @@ def _categories(root: xr.Dataset, it: int) -> np.ndarray:
 def _read_run(rid: str, path: Path, tree: xr.DataTree) -> _Run:
     root = tree.to_dataset(inherit=False)
     attrs = {k: _py(v) for k, v in tree.attrs.items()}
+    # probe norms from the stored series: a file older than a norm still shows it
+    from ..runner import probe_norms_of
+
+    attrs.update({k: float(v) for k, v in probe_norms_of(tree).items()
+                  if k not in ("probe_window_samples",)})
     times = np.asarray(root["snapshot_time"].values, float) if "snapshot_time" in root.coords \
         else np.zeros(0)
     nt = times.size

@@ -377,7 +377,8 @@ def _section_probes(runs: list[_Run], b: _Builder) -> _Section | None:
     keys = []
     for r in runs:
         for k in r.attrs:
-            if k.startswith(("probe_l1_", "amplitude_ratio_", "phase_lag_")) and k not in keys:
+            if k.startswith(("probe_l1_", "amplitude_ratio_", "phase_lag_", "probe_slow_rms_u",
+                             "probe_reflection", "probe_incident_ratio")) and k not in keys:
                 keys.append(k)
     if keys:
         rows = [[r.id, r.label, *(_num(r.attrs.get(k), ".4g") for k in keys)]
