@@ -67,7 +67,8 @@ Probes and reference
     size ``probe_slow_rms_*`` gives (root mean square of that running mean).
     ``probe_reflection`` splits the first harmonic of eta and u at the probe into
     waves travelling in +x and -x (linear theory, :func:`harness.metrics.incident_reflected`):
-    the part reflected by the damping zone and the far wall, which the theory has not;
+    an apparent reflection (what the damping zone and the far wall send back, but
+    also any velocity-to-elevation ratio that differs from linear theory);
     ``probe_incident_ratio`` is the incident wave's amplitude against the theory's.
 """
 
