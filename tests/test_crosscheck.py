@@ -86,3 +86,20 @@ def test_max_steps_stops_the_run_with_a_snapshot():
     assert res.attrs["steps"] == 7
     times = res.tree["snapshot_time"].values
     np.testing.assert_allclose(times, [0.0, 7e-3], rtol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numba_parallel"])
+def test_a_step_cut_short_to_land_on_an_output_time_is_not_a_collapse(backend):
+    """Four fixed steps end 5e-12 s before the snapshot at 0.01 s; the fifth, 5e-12 s
+    long, only lands on it. Once recorded as "time step collapsed" (case2 of Table 3
+    "diverged" at t = 0.32 s, a probe sample time, that way)."""
+    spec = make_spec("taylor_green", nx=8, t_end=0.02, output_times=[0.0, 0.01, 0.02],
+                     overrides={"dt_fixed": (0.01 - 5e-12) / 4})
+    res = run_spec(spec, backend)
+    assert res.status == "ok", res.reason
+    np.testing.assert_allclose(res.tree["snapshot_time"].values, [0.0, 0.01, 0.02], rtol=1e-12)
+    # a stability limit that really collapses is still caught
+    tiny = make_spec("taylor_green", nx=8, t_end=0.02, output_times=[0.0, 0.02],
+                     overrides={"dt_fixed": 1e-12, "max_steps": 50})
+    res = run_spec(tiny, backend)
+    assert res.status == "diverged" and "collapsed" in res.reason

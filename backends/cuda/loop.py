@@ -97,8 +97,10 @@ class TimeLoop:
                     samples.append(self.sample_probes())
                     sample_times.append(k_sample * interval)
                     k_sample += 1
-                if dt < 1e-9 * spec.t_end and t < spec.t_end - eps:
-                    raise Diverged(t, f"time step collapsed to {dt:.3g} s")
+                # the stability limit, not the step actually taken: a step cut short
+                # to land on a sample time can be arbitrarily small and is no collapse
+                if self.dt_free < 1e-9 * spec.t_end and t < spec.t_end - eps:
+                    raise Diverged(t, f"time step collapsed to {self.dt_free:.3g} s")
         except Diverged as exc:
             status, reason, t_fail = "diverged", exc.reason, exc.time
         ds = self.dataset(snaps, taken, t, status, reason, t_fail)

@@ -277,7 +277,10 @@ class CudaSimulation(TimeLoop):
             s, sh, s1 = self.s, self.sh, self.s1
             self.evaluate(s, 0, t)
             fixed = sp["dt_fixed"]
-            dt = min(fixed if fixed > 0.0 else self.time_step(), dt_limit)
+            # the step the stability limits allow; a shorter one that only lands on an
+            # output or probe time is not a collapse (the caller checks dt_free)
+            self.dt_free = fixed if fixed > 0.0 else self.time_step()
+            dt = min(self.dt_free, dt_limit)
             k["predictor"][bp, th](F(dt), *s.fields(), self.ax, self.az, self.drho, self.moves,
                                    self.kind, *self.boundary_args(t + 0.5 * dt), *wrap,
                                    *sh.fields())

@@ -154,6 +154,7 @@ class Simulation:
         self.steps = 0
         self.dt_min = math.inf
         self.dt_max = 0.0
+        self.dt_free = math.inf
         self.t = 0.0
         # -- boundaries, piston, free surface (all off for a periodic all-fluid problem)
         self.bound = self.kind != FLUID
@@ -278,6 +279,7 @@ class Simulation:
         else:
             dt = integrator.time_step(self.sp["cfl"], self.h, self.c0, a_max, mu_max, self.pb.nu,
                                       self.visc in (forces.VISC_LAMINAR, forces.VISC_BOTH))
+        self.dt_free = dt  # what stability allows; the run loop checks it for a collapse
         dt = min(dt, dt_limit)
         t0 = time.perf_counter()
         xn, zn, un, wn, rhon = self.x, self.z, self.u, self.w, self.rho
@@ -477,8 +479,10 @@ class Simulation:
                     samples.append(self.sample_probes())
                     sample_times.append(k_sample * interval)
                     k_sample += 1
-                if dt < 1e-9 * spec.t_end and t < spec.t_end - eps:
-                    raise Diverged(t, f"time step collapsed to {dt:.3g} s")
+                # the stability limit, not the step actually taken: a step cut short
+                # to land on a sample time can be arbitrarily small and is no collapse
+                if self.dt_free < 1e-9 * spec.t_end and t < spec.t_end - eps:
+                    raise Diverged(t, f"time step collapsed to {self.dt_free:.3g} s")
                 if ckpt is not None and time.perf_counter() - last_save >= ckpt.every:
                     now = time.perf_counter()
                     ckpt.save(self.save_state(snaps, taken, samples, sample_times,
