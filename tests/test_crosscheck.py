@@ -84,6 +84,7 @@ def test_max_steps_stops_the_run_with_a_snapshot():
     res = run_spec(spec, "numba")
     assert res.status == "ok"
     assert res.attrs["steps"] == 7
+    assert res.reason == "stopped by max_steps = 7 at t = 0.007 s"
     times = res.tree["snapshot_time"].values
     np.testing.assert_allclose(times, [0.0, 7e-3], rtol=1e-12)
 

@@ -78,6 +78,7 @@ class TimeLoop:
                     if not taken or taken[-1] < t - eps:
                         snaps.append(self.snapshot())
                         taken.append(t)
+                    reason = f"stopped by max_steps = {max_steps} at t = {t:.6g} s"
                     break
                 target = out_times[0] if out_times else spec.t_end
                 if k_sample < n_samples:
