@@ -163,15 +163,15 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
             for iv, v in enumerate(values):
                 for ib, b in enumerate(names):
                     r = _time_one(b, specs[(s, v)])
-                    old = best.get((ib, isch, iv))
-                    if old is None or r["wall_time"] < old["wall_time"]:
-                        best[(ib, isch, iv)] = old = r
+                    top = best.get((ib, isch, iv))
+                    if top is None or r["wall_time"] < top["wall_time"]:
+                        best[(ib, isch, iv)] = top = r
                     if rnd == int(repeat) - 1:  # the point is final: store and report it
                         for k in num:
-                            num[k][ib, isch, iv] = old[k]
-                        status[ib, isch, iv] = old["status"]
+                            num[k][ib, isch, iv] = top[k]
+                        status[ib, isch, iv] = top["status"]
                         if progress is not None:
-                            progress(b, s, v, old)
+                            progress(b, s, v, top)
 
     expo = np.full(shape[:2], np.nan)
     expo_se = np.full(shape[:2], np.nan)

@@ -186,18 +186,13 @@ def rescored(res: RunResult, window) -> RunResult:
     """``res`` with its probe norms re-evaluated over ``window`` = (start, end) seconds
     from the stored probe series, without rerunning (the run keeps its own spec and
     file; only ``norms`` changes). A diverged or failed run is returned as it is."""
-    window = check_window(window)
+    spec = res.spec
+    window = check_window_for([spec], window)
     if window is None or res.status != "ok":
         return res
     start, end = window
-    spec = res.spec
-    if "window_start" not in spec.case_params:
-        raise HarnessError(f"case '{spec.case}' has no probe norms to take over a window")
     if "probes" not in res.tree.children:
         raise HarnessError(f"run file {res.path}: no probe series to evaluate a window on")
-    if end > spec.t_end + 1e-9:
-        raise HarnessError(f"the norm window ends at {end:g} s, after the run's end "
-                           f"t_end = {spec.t_end:g} s")
     moved = dataclasses.replace(spec, case_params={**spec.case_params, "window_start": start,
                                                    "window_end": end})
     fresh = get_case(spec.case).probe_norms(moved, res.tree["probes"].to_dataset())

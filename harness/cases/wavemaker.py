@@ -376,9 +376,9 @@ class WavemakerCase(Case):
         and u at probe_x) and ``probe_incident_ratio`` (incident / the theory's)."""
         if not all(v in probes for v in ("eta", "u", "eta_ref", "u_ref")):
             return {}
-        d, g, z = p["depth"], p["gravity"], float(probes["probe_z"].values[0]) \
-            if "probe_z" in probes.coords else p["probe_z"]
-        k = wavenumber(p["period"], d, g)
+        d = p["depth"]
+        z = float(probes["probe_z"].values[0]) if "probe_z" in probes.coords else p["probe_z"]
+        k = wavenumber(p["period"], d, p["gravity"])
         gain = 2.0 * math.pi / p["period"] * math.cosh(k * z) / math.sinh(k * d)
         try:
             sim = metrics.incident_reflected(t[sel], probes["eta"].values[sel, 0],
