@@ -10,7 +10,7 @@
 Many runs go through an executor (:mod:`harness.executor`): pass
 ``executor=harness.executor.ProcessPoolExecutor(2)`` (or ``DaskExecutor("local")``)
 to ``verify`` / ``compare``; finished runs under ``out`` are loaded, not rerun
-(``cache=False`` reruns them).
+(``cache=False`` reruns them, ``cache="only"`` runs none).
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def verify(case: str, scheme: str | None = None, *, backend: str = "numba",
            nx: Sequence[int] | None = None, dp: Sequence[float] | None = None,
            t_end: float | None = None, variant: str | None = None,
            params: dict[str, Any] | None = None, out: str | Path | None = None,
-           seed: int = 0, executor=None, cache: bool = True, window=None) -> xr.Dataset:
+           seed: int = 0, executor=None, cache: bool | str = True, window=None) -> xr.Dataset:
     """Run a convergence study and return the study Dataset (norms per ``dp``, fitted
     orders per ``metric``). Writes the run and study files under ``out``; runs already
     finished there (same spec, backend and versions) are loaded, not rerun.
@@ -76,7 +76,7 @@ def verify(case: str, scheme: str | None = None, *, backend: str = "numba",
 
 def verify_result(case, scheme=None, *, backend="numba", nx=None, dp=None, t_end=None,
                   variant=None, params=None, out=None, seed=0, progress_factory=None,
-                  on_run=None, executor=None, cache: bool = True,
+                  on_run=None, executor=None, cache: bool | str = True,
                   source: str = "", window=None) -> StudyResult:
     specs = _specs(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
     if len(specs) < 2:

@@ -46,7 +46,7 @@ def _positive_int(text: str) -> int:
 
 
 def _executor_options() -> argparse.ArgumentParser:
-    """How many runs are executed: --jobs, --dask, --no-cache (shared by the sweeps)."""
+    """How runs are executed: --jobs, --dask, --no-cache, --cached-only (shared by the sweeps)."""
     p = _OneLineParser(add_help=False)
     g = p.add_argument_group("execution")
     g.add_argument("--jobs", "-j", type=_positive_int, default=None, metavar="N",
@@ -54,8 +54,12 @@ def _executor_options() -> argparse.ArgumentParser:
     g.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run on a Dask cluster: a scheduler address (tcp://host:8786) or "
                         "'local' (needs sph-harness[dask])")
-    g.add_argument("--no-cache", dest="cache", action="store_false",
+    c = g.add_mutually_exclusive_group()
+    c.add_argument("--no-cache", dest="cache", action="store_false",
                    help="rerun every run even when a finished one is stored under --out")
+    c.add_argument("--cached-only", dest="cache", action="store_const", const="only",
+                   help="run nothing: use the runs stored under --out and fail, naming "
+                        "them, when some are missing")
     return p
 
 

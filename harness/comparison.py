@@ -407,7 +407,7 @@ def finish_comparison(case: str, labels: Sequence[str], runs: dict[str, list[Run
 def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=None,
             backend: str = "numba", t_end: float | None = None,
             params: dict[str, Any] | None = None, out=None, seed: int = 0,
-            norms: Sequence[str] | None = None, executor=None, cache: bool = True,
+            norms: Sequence[str] | None = None, executor=None, cache: bool | str = True,
             source: str = "", progress_factory=None,
             on_run: Callable[[RunResult], None] | None = None,
             plots: bool = True, window=None) -> CompareResult:

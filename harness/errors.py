@@ -28,3 +28,18 @@ class CapabilityError(HarnessError):
 
 class StorageError(HarnessError):
     """A file is not a readable sph-harness run, study or comparison."""
+
+
+class MissingRunsError(HarnessError):
+    """``cache="only"`` (``--cached-only``) was asked for runs that are not stored.
+
+    ``missing`` holds the tasks (spec and backend) that would have had to run.
+    """
+
+    def __init__(self, missing, total: int, out_dir) -> None:
+        self.missing = list(missing)
+        names = [f"{t.spec.variant or t.spec.scheme} dp={t.spec.dp:g}" for t in self.missing]
+        shown = ", ".join(names[:6]) + (f", ... ({len(names) - 6} more)" if len(names) > 6 else "")
+        where = f"under {out_dir}" if out_dir is not None else "(no output folder given)"
+        super().__init__(f"--cached-only: {len(names)} of {total} runs are not stored {where}: "
+                         f"{shown} (leave out --cached-only to run them)")

@@ -35,7 +35,11 @@ Cache and resume
     backend version reruns only what changed; a ``failed`` run (a backend error, a
     worker that died) is recorded in its file and retried by the next sweep, and it
     never replaces a completed run's file (it goes to ``..._failed.nc`` beside it).
-    ``cache=False`` (``--no-cache``) reruns everything.
+    ``cache=False`` (``--no-cache``) reruns everything; ``cache="only"``
+    (``--cached-only``) runs nothing: it loads what is stored and, when a run is
+    missing, raises :class:`~harness.errors.MissingRunsError` naming the missing runs
+    (to build a table of the finished runs of a sweep still going, or to check that a
+    folder holds a sweep, without starting hours of runs by mistake).
 
 Running on a Slurm cluster (dask-jobqueue)
     Start a scheduler with workers from Slurm jobs and point ``--dask`` at it; the
@@ -74,7 +78,7 @@ import numpy as np
 import xarray as xr
 
 from . import storage
-from .errors import HarnessError
+from .errors import HarnessError, MissingRunsError, SpecError
 from .runner import RunResult, final_norms, run_spec
 from .spec import RunSpec
 
@@ -579,12 +583,14 @@ def validate(tasks: Sequence[Task], build: bool = True) -> None:
 
 
 def iter_runs(tasks: Iterable, out_dir=None, *, executor: Executor | None = None,
-              cache: bool = True, source: str = "", progress_factory=None,
+              cache: bool | str = True, source: str = "", progress_factory=None,
               on_run: Callable[[RunResult], None] | None = None) -> Iterator[RunResult]:
     """Yield one result per distinct task: cached ones first, then as they complete.
 
     ``tasks`` are :class:`Task` objects or ``(spec, backend)`` pairs. Without an
-    ``out_dir`` nothing is cached or written. Every task is validated before the
+    ``out_dir`` nothing is cached or written. ``cache`` is True (load what is stored,
+    run the rest), False (run everything) or ``"only"`` (run nothing; a missing run
+    raises :class:`~harness.errors.MissingRunsError`). Every task is validated before the
     first result is yielded (the runs to do also by building their particles).
     """
     keyed: list[Task] = []
@@ -595,10 +601,14 @@ def iter_runs(tasks: Iterable, out_dir=None, *, executor: Executor | None = None
             seen.add(t.key.id)
             keyed.append(t)
     validate(keyed, build=False)
+    if cache not in (True, False, "only"):
+        raise SpecError(f"cache must be True, False or 'only', got {cache!r}")
     cached, todo = [], []
     for t in keyed:
         res = find_cached(t, out_dir) if (cache and out_dir is not None) else None
         (cached if res is not None else todo).append(res if res is not None else t)
+    if cache == "only" and todo:
+        raise MissingRunsError(todo, len(keyed), out_dir)
     validate(todo)
     for res in cached:
         if on_run:
@@ -616,7 +626,7 @@ def iter_runs(tasks: Iterable, out_dir=None, *, executor: Executor | None = None
 
 
 def run_many(tasks: Iterable, out_dir=None, *, executor: Executor | None = None,
-             cache: bool = True, source: str = "", progress_factory=None,
+             cache: bool | str = True, source: str = "", progress_factory=None,
              on_run: Callable[[RunResult], None] | None = None) -> list[RunResult]:
     """Run (or load) every task; the results in the order of ``tasks``."""
     tasks = [_as_task(t) for t in tasks]

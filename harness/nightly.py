@@ -574,7 +574,7 @@ def _build_report(paths: list[Path], report_dir: Path, history_csv: Path, title:
 
 
 def run_nightly(suite: Suite | str | os.PathLike, out_dir, *, baseline_dir=None,
-                accept: bool = False, executor=None, cache: bool = True,
+                accept: bool = False, executor=None, cache: bool | str = True,
                 report: bool = True, on_run=None, progress_factory=None) -> NightResult:
     """Run a night: every entry of the suite, metrics, verdicts, history, report."""
     from .comparison import finish_comparison

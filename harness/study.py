@@ -127,7 +127,7 @@ def study_path(out_dir, spec: RunSpec, backend: str, hashes: Sequence[str]) -> P
 
 def run_study(specs: Sequence[RunSpec], backend: str, norm_names: Sequence[str],
               out_dir=None, on_run: Callable[[RunResult], None] | None = None,
-              progress_factory=None, *, executor=None, cache: bool = True,
+              progress_factory=None, *, executor=None, cache: bool | str = True,
               source: str = "", window=None) -> StudyResult:
     """Run (or load from the cache under ``out_dir``) every spec on ``backend`` through
     the executor (:mod:`harness.executor`; in-process by default), then fit the orders

@@ -307,6 +307,48 @@ def test_cli_cache_and_no_cache(tmp_path, capsys):
     assert [r["cached"] for r in third["runs"]] == [False, False]
 
 
+def test_cached_only_runs_nothing_and_names_what_is_missing(tmp_path, executed):
+    from harness.errors import MissingRunsError
+
+    tasks = [(spec(16), "numba"), (spec(24), "numba"), (spec(16, "corrected"), "numba")]
+    run_many(tasks[:2], tmp_path)
+    assert len(executed) == 2
+    # all stored: loaded, nothing runs
+    res = run_many(tasks[:2], tmp_path, cache="only")
+    assert len(executed) == 2 and [r.cached for r in res] == [True, True]
+    # one missing: an error naming exactly it, and still nothing runs or is written
+    before = run_files(tmp_path)
+    with pytest.raises(MissingRunsError) as err:
+        run_many(tasks, tmp_path, cache="only")
+    assert len(executed) == 2 and run_files(tmp_path) == before
+    assert [t.spec.content_hash() for t in err.value.missing] == [tasks[2][0].content_hash()]
+    msg = str(err.value)
+    assert "1 of 3 runs" in msg and "corrected dp=" in msg and "\n" not in msg
+    with pytest.raises(MissingRunsError):
+        run_many(tasks[:1], tmp_path / "empty", cache="only")
+    assert not (tmp_path / "empty").exists()
+    with pytest.raises(ex.SpecError, match="cache must be"):
+        run_many(tasks[:1], tmp_path, cache="sometimes")
+
+
+def test_cli_cached_only_exits_2_naming_the_missing_runs(tmp_path, capsys, executed):
+    argv = ["verify", "taylor_green", "--nx", "16,24", "--t-end", str(T_END),
+            "--out", str(tmp_path), "--json", "--quiet"]
+    run_many([(spec(16), "numba")], tmp_path)
+    assert main(argv + ["--cached-only"]) == 2
+    out, err = capsys.readouterr()
+    assert len(executed) == 1 and out == ""
+    assert len(err.strip().splitlines()) == 1
+    assert "--cached-only: 1 of 2 runs" in err and "standard dp=" in err
+    run_many([(spec(24), "numba")], tmp_path)
+    assert main(argv + ["--cached-only"]) == 0
+    assert len(executed) == 2
+    assert [r["cached"] for r in json.loads(capsys.readouterr().out)["runs"]] == [True, True]
+    # the two cache options exclude each other
+    assert main(argv + ["--cached-only", "--no-cache"]) == 2
+    assert "not allowed with" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("opt", [["--jobs", "0"], ["--jobs", "two"]])
 def test_bad_jobs_exits_2_with_one_line(tmp_path, capsys, opt):
     rc = main(["verify", "taylor_green", "--nx", "16,24", "--out", str(tmp_path / "o"), *opt])
