@@ -82,12 +82,12 @@ import xarray as xr
 
 from references import StokesWave2, paddle_amplitudes, stroke, validity, wavenumber
 
-from .. import metrics
 from ..errors import SpecError
 from ..params import Param, table
 from ..problem import FLUID, PISTON, WALL, DampingZone, Domain, PistonMotion, Problem
 from ..spec import RunSpec
 from .base import Case
+from .wave_probes import wave_probe_norms
 
 #: bits of the ``flag`` probe variable
 FLAG_VELOCITY_THIN = 1   # Shepard sum at the velocity probe below 0.5: u, w are NaN
@@ -342,63 +342,7 @@ class WavemakerCase(Case):
         return out
 
     def probe_norms(self, spec: RunSpec, probes: xr.Dataset) -> dict[str, float]:
-        """L1 (eq. (22)), amplitude ratio and phase lag of u, w and eta at the first probe,
-        over the settled window."""
-        p = spec.case_params
-        t = probes["time"].values
-        sel = (t >= p["window_start"] - 1e-9) & (t <= p["window_end"] + 1e-9)
-        out: dict[str, float] = {"probe_window_samples": int(np.count_nonzero(sel))}
-        for name in ("u", "w", "eta"):
-            if name not in probes:
-                continue
-            num = probes[name].values[sel, 0]
-            ref = probes[f"{name}_ref"].values[sel, 0]
-            try:
-                out[f"probe_l1_{name}"] = metrics.l1_relative(ref, num)
-            except ValueError:
-                out[f"probe_l1_{name}"] = math.nan
-            try:
-                ap = metrics.amplitude_phase(t[sel], num, ref, p["period"])
-                ratio, lag, mean = ap.amplitude_ratio, ap.phase_lag, ap.mean_signal
-            except ValueError:
-                ratio = lag = mean = math.nan
-            out[f"amplitude_ratio_{name}"] = ratio
-            out[f"phase_lag_{name}"] = lag
-            out[f"probe_mean_{name}"] = mean
-            out.update(self._slow_part(name, t, sel, probes[name].values[:, 0],
-                                       probes[f"{name}_ref"].values[:, 0], p["period"]))
-        out.update(self._reflection(p, t, sel, probes))
-        return out
-
-    @staticmethod
-    def _reflection(p, t, sel, probes) -> dict[str, float]:
-        """``probe_reflection`` (apparent reflected / incident first harmonic from eta
-        and u at probe_x) and ``probe_incident_ratio`` (incident / the theory's)."""
-        if not all(v in probes for v in ("eta", "u", "eta_ref", "u_ref")):
-            return {}
-        d = p["depth"]
-        z = float(probes["probe_z"].values[0]) if "probe_z" in probes.coords else p["probe_z"]
-        k = wavenumber(p["period"], d, p["gravity"])
-        gain = 2.0 * math.pi / p["period"] * math.cosh(k * z) / math.sinh(k * d)
-        try:
-            sim = metrics.incident_reflected(t[sel], probes["eta"].values[sel, 0],
-                                             probes["u"].values[sel, 0], p["period"], gain)
-            ref = metrics.incident_reflected(t[sel], probes["eta_ref"].values[sel, 0],
-                                             probes["u_ref"].values[sel, 0], p["period"], gain)
-            return {"probe_reflection": sim.reflection,
-                    "probe_incident_ratio": sim.incident / ref.incident}
-        except (ValueError, ZeroDivisionError):
-            return {"probe_reflection": math.nan, "probe_incident_ratio": math.nan}
-
-    @staticmethod
-    def _slow_part(name, t, sel, num, ref, period) -> dict[str, float]:
-        """``probe_l1_wave_<name>`` and ``probe_slow_rms_<name>`` (see the module doc)."""
-        try:
-            slow = metrics.period_mean(t, num - ref, period)
-            wave = metrics.l1_relative_wave_band(t, ref, num, period, select=sel)
-            s = slow[sel]
-            s = s[np.isfinite(s)]
-            rms = float(np.sqrt(np.mean(s * s))) if s.size else math.nan
-        except ValueError:  # too short a series, a period not on the sampling grid
-            wave = rms = math.nan
-        return {f"probe_l1_wave_{name}": wave, f"probe_slow_rms_{name}": rms}
+        """L1 (eq. (22)), amplitude ratio, phase lag, the wave-band L1, the slow part and
+        the apparent reflection at the first probe over the settled window
+        (:func:`harness.cases.wave_probes.wave_probe_norms`)."""
+        return wave_probe_norms(spec.case_params, probes)
