@@ -234,6 +234,25 @@ def _resume_state(spec, backend, be, resume_from, ckpt_path):
     return None
 
 
+#: a backend returns the state a divergence was detected in as ``diverged_<field>`` on
+#: (particle); the run file keeps it in this group (the snapshots stay the completed,
+#: finite ones), to show where and how a run blew up
+DIVERGED_PREFIX, DIVERGED_GROUP = "diverged_", "diverged_state"
+
+
+def diverged_state(ds: xr.Dataset, names) -> xr.Dataset:
+    """The ``diverged_state`` group: x, z, u, w, p, rho on (particle), in the order of
+    the snapshots (the root's ``kind`` tells the particles apart)."""
+    out = xr.Dataset({str(v)[len(DIVERGED_PREFIX):]: ds[v].variable for v in names})
+    _annotate(out)
+    out.attrs.update(
+        time=float(ds.attrs.get("diverged_time", math.nan)),
+        reason=str(ds.attrs.get("reason", "")),
+        comment="the state in which the divergence was detected (after the last step "
+                "taken); it may hold non-finite values, unlike the snapshots")
+    return out
+
+
 def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None = None,
              progress: Callable[[float, int], None] | None = None, *,
              resume_from: str | Path | None = None, checkpoint_path: str | Path | None = None,
@@ -286,8 +305,9 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
     ended = dt.datetime.now(dt.timezone.utc)
 
     probe_vars = [v for v in ds.data_vars if str(v).startswith("probe_")]
-    snaps = ds.drop_vars(probe_vars + [c for c in ("time", "probe") if c in ds.coords],
-                         errors="ignore")
+    div_vars = [v for v in ds.data_vars if str(v).startswith(DIVERGED_PREFIX)]
+    snaps = ds.drop_vars(probe_vars + div_vars
+                         + [c for c in ("time", "probe") if c in ds.coords], errors="ignore")
     snaps = particle_norms(case, spec, snaps)
     _annotate(snaps)
     if storage.check_finite(snaps) and status == "ok":
@@ -341,6 +361,8 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
         children["probes"] = xr.DataTree(probes)
         attrs.update(case.probe_norms(spec, probes))
         snaps.attrs = attrs
+    if div_vars and status == "diverged":
+        children[DIVERGED_GROUP] = xr.DataTree(diverged_state(ds, div_vars))
     tree = xr.DataTree(snaps, children=children)
     path = None
     if out_dir is not None:

@@ -355,6 +355,23 @@ def test_wavemaker_snapshot_and_probes(tmp_path):
     assert 'id="decay"' not in html  # not a Taylor-Green run
 
 
+def test_a_diverged_run_is_shown_in_the_state_it_diverged_in(tmp_path):
+    from harness.runner import run_spec
+    from harness.spec import make_spec
+
+    # Courant number 1 at Mach 0.1: blows up within a few hundred steps (test_scheme.py)
+    spec = make_spec("taylor_green", "standard", nx=16, t_end=0.01, n_snapshots=5,
+                     overrides={"velocity": 100.0, "c0": 1000.0, "cfl": 1.0, "ddt": "none"})
+    res = run_spec(spec, out_dir=tmp_path / "runs")
+    assert res.status == "diverged"
+    rep = build_report([res.path], tmp_path / "rep")
+    html = rep.html.read_text(encoding="utf-8")
+    t_div = float(res.tree.attrs["diverged_time"])
+    assert f"the state it diverged in, t = {t_div:.4g} s" in html
+    assert res.reason in html
+    assert any("snapshot-r1" in f.name for f in rep.figures)
+
+
 def test_categories_follow_the_flag_attributes():
     ds = xr.Dataset({"kind": ("particle", np.array([0, 0, 1, 2, 3], np.int8),
                               {"flag_values": [0, 1, 2, 3],

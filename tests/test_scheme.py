@@ -211,6 +211,17 @@ def test_unstable_run_is_recorded_as_diverged(scheme, tmp_path):
             assert np.isfinite(ds[name].values).all(), name
     finally:
         ds.close()
+    # the state the divergence was detected in is kept apart, with its time and reason
+    st = xr.open_dataset(res.path, group="diverged_state")
+    try:
+        assert st.attrs["time"] == pytest.approx(float(res.tree.attrs["diverged_time"]))
+        assert st.attrs["reason"] == res.reason
+        assert st["rho"].sizes["particle"] == int(res.tree.attrs["n_particles"])
+        # it is the blown-up state: the density is off rho0 by more than the limit
+        rho0 = spec.case_params["rho0"]
+        assert np.nanmax(np.abs(st["rho"].values / rho0 - 1.0)) > 0.5
+    finally:
+        st.close()
 
 
 def test_the_same_run_at_a_stable_courant_number_is_ok():

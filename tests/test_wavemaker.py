@@ -508,6 +508,9 @@ def test_a_particle_leaving_the_domain_is_a_recorded_failure():
     assert f"fluid particle {i} left the domain" in ds.attrs["reason"]
     assert ds.attrs["diverged_time"] < 0.01
     assert np.isfinite(ds["x"].values).all()  # no NaN file
+    # the state at the divergence shows the particle where it left the box
+    assert ds["diverged_z"].values[i] > pb.domain.zmax
+    assert ds["diverged_z"].values[i] > ds["z"].values[-1, i]
 
 
 def test_cli_run_writes_probes_against_stokes(tmp_path, capsys):

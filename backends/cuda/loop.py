@@ -18,6 +18,8 @@ import math
 import numpy as np
 import xarray as xr
 
+from backends.numba_ref.solver import add_diverged_state
+
 from . import sampling
 
 
@@ -105,6 +107,8 @@ class TimeLoop:
         except Diverged as exc:
             status, reason, t_fail = "diverged", exc.reason, exc.time
         ds = self.dataset(snaps, taken, t, status, reason, t_fail)
+        if status == "diverged":  # the state the divergence was detected in
+            add_diverged_state(ds, self.snapshot())
         if self.probe_on:
             sampling.add_probes(ds, self.pb, samples, sample_times)
         return ds

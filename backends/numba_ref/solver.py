@@ -491,12 +491,15 @@ class Simulation:
                     last_save = time.perf_counter()
         except Diverged as exc:
             status, reason, t_fail = "diverged", exc.reason, exc.time
+            last = self.snapshot()  # the state the divergence was detected in
         except KeyboardInterrupt:  # keep what was done, then stop as asked
             if ckpt is not None:
                 ckpt.save(self.save_state(snaps, taken, samples, sample_times,
                                           wall0 + time.perf_counter() - started))
             raise
         ds = self.dataset(snaps, taken, t, status, reason, t_fail)
+        if status == "diverged":
+            add_diverged_state(ds, last)
         if resume is not None:
             ds.attrs.update(resumed_from=resume.source, resumed_at=float(resume.t),
                             resumed_steps=int(resume.steps), wall_time_before=wall0)
@@ -546,6 +549,14 @@ class Simulation:
             coords={"snapshot_time": np.asarray(taken, float), "particle": np.arange(n)},
             attrs=attrs,
         )
+
+
+def add_diverged_state(ds: xr.Dataset, state: dict[str, np.ndarray]) -> None:
+    """Add the state in which a divergence was detected as ``diverged_<field>`` on
+    (particle) (:func:`harness.runner.run_spec` moves them to the run file's
+    ``diverged_state`` group; the snapshots stay the completed, finite ones)."""
+    for name in ("x", "z", "u", "w", "p", "rho"):
+        ds[f"diverged_{name}"] = (("particle",), np.asarray(state[name], np.float64))
 
 
 def simulate(problem: Problem, progress=None) -> xr.Dataset:

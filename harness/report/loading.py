@@ -65,6 +65,9 @@ class _Run:
     peak: np.ndarray
     last_time: float | None = None
     snap: dict | None = None          # x, z, u, w, p, cats at the last snapshot
+    #: True when ``snap`` is the state a diverged run was stopped in (its
+    #: ``diverged_state`` group), not a completed snapshot
+    snap_at_divergence: bool = False
     probes: xr.Dataset | None = None
 
     @property
@@ -168,9 +171,29 @@ def _read_run(rid: str, path: Path, tree: xr.DataTree) -> _Run:
             run.snap["p"] = np.asarray(p, float)
             run.snap["cats"] = _categories(root, last)
             run.last_time = float(times[last])
+    if "diverged_state" in tree.children:
+        _use_diverged_state(run, root, tree["diverged_state"].to_dataset(inherit=False))
     if "probes" in tree.children:
         run.probes = tree["probes"].to_dataset(inherit=False)
     return run
+
+
+def _use_diverged_state(run: _Run, root: xr.Dataset, st: xr.Dataset) -> None:
+    """Show a diverged run where it blew up: its ``diverged_state`` replaces the last
+    snapshot in the particle figure (particles told apart by kind only; the
+    free-surface flags of the last snapshot would be stale)."""
+    if not all(v in st for v in ("x", "z", "u", "w")):
+        return
+    x, z = np.asarray(st["x"].values, float), np.asarray(st["z"].values, float)
+    if not (np.isfinite(x) & np.isfinite(z)).any():
+        return
+    cats = _categories(root.drop_vars([v for v in _FREE_SURFACE_VARS if v in root]), 0)
+    run.snap = {"x": x, "z": z, "u": np.asarray(st["u"].values, float),
+                "w": np.asarray(st["w"].values, float),
+                "p": np.asarray(st["p"].values, float) if "p" in st else np.zeros(x.size),
+                "cats": cats}
+    run.last_time = _f(st.attrs.get("time"))
+    run.snap_at_divergence = True
 
 
 def _load_results(files: Sequence[Path]) -> tuple[list[_Run], list[_Flat]]:

@@ -299,8 +299,11 @@ def _section_snapshots(runs: list[_Run], b: _Builder) -> _Section | None:
         counts = ", ".join(f"{int(np.count_nonzero(cats == c))} {c.replace('_', ' ')}"
                            for c in dict.fromkeys(cats.tolist()))
         status = _status_of(r.attrs.get("status"))
-        cap = (f"{r.id}: {r.label}, t = {_num(r.last_time, '.4g')} s"
-               f"{'' if status == 'ok' else f' ({status})'}; {counts}.")
+        when = (f"the state it diverged in, t = {_num(r.last_time, '.4g')} s "
+                f"({r.attrs.get('reason', '')})" if r.snap_at_divergence
+                else f"t = {_num(r.last_time, '.4g')} s"
+                f"{'' if status == 'ok' else f' ({status})'}")
+        cap = f"{r.id}: {r.label}, {when}; {counts}."
         fig = b.figure(f"snapshot-{r.id}", cap,
                        lambda r=r, s=s: figs.particle_snapshot(
                            f"{r.id}: {r.label}", s["x"], s["z"], s["u"], s["w"], s["p"],
