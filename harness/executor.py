@@ -416,12 +416,45 @@ class InProcessExecutor(_Closing):
 
 
 
+#: in a pool worker: whether a run is in progress (what SIGTERM then does)
+_IN_RUN = False
+
+
 def _worker_init() -> None:  # pragma: no cover - runs in the worker processes
     import signal
 
     # Ctrl-C goes to the whole process group: let the parent decide, the workers
     # finish or are terminated by the pool's shutdown.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _worker_sigterm)
+
+
+def _worker_sigterm(signum, frame):  # pragma: no cover - runs in the worker processes
+    """SIGTERM (the pool's shutdown after the parent was stopped, or a scheduler):
+    a run in progress stops like Ctrl-C, so its loop saves its checkpoint
+    (:mod:`harness.checkpoint`) and the next sweep continues it; an idle worker
+    just ends."""
+    import signal
+
+    if _IN_RUN:  # once: a second SIGTERM must not cut the checkpoint being written
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _pool_task(task: Task, out_dir: str | None) -> RunResult:  # pragma: no cover - worker
+    """:func:`execute_task` in a pool worker, marked as in progress for SIGTERM."""
+    global _IN_RUN
+    _IN_RUN = True
+    try:
+        return execute_task(task, out_dir)
+    except KeyboardInterrupt:
+        # stopped by SIGTERM, and the run has saved its checkpoint: end this worker
+        # now (it ignores further SIGTERMs, so the pool could not stop it otherwise)
+        os._exit(143)
+    finally:
+        _IN_RUN = False
 
 
 class ProcessPoolExecutor(_Closing):
@@ -445,7 +478,7 @@ class ProcessPoolExecutor(_Closing):
                                        initializer=_worker_init)
         ok = False
         try:
-            pending = {pool.submit(execute_task, t, out): t for t in tasks}
+            pending = {pool.submit(_pool_task, t, out): t for t in tasks}
             for fut in _cf.as_completed(pending):
                 task = pending[fut]
                 try:

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+import xarray as xr
 
 import harness.executor as ex
 from harness.cli import main
@@ -255,6 +256,72 @@ def test_a_killed_sweep_resumes_with_nothing_lost_and_no_duplicate(tmp_path, exe
     runs = [f for f in run_files(out) if not f.name.startswith("study_")]
     assert len(runs) == 3
     assert len(list((out / ex.INDEX_DIR).glob("*.json"))) == 3
+
+
+def _children_cpu_seconds(pid: int) -> list[float]:
+    """CPU seconds (user + system) of each live child process of ``pid`` (Linux /proc)."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:  # fields: state, ppid, ..., utime (11), stime (12)
+            out.append((int(fields[11]) + int(fields[12])) / tick)
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_path):
+    """SIGTERM to the parent (``kill``, a batch scheduler) of a ``--jobs 2`` sweep: each
+    worker's run saves its checkpoint, nothing hangs, and the next sweep continues both
+    runs from their checkpoints instead of from t = 0."""
+    t_end = 2.0
+    run_many([(spec(16), "numba")], tmp_path / "warm")  # the kernels in numba's disk cache
+    out = tmp_path / "sweep"
+    argv = ["verify", "taylor_green", "--nx", "40,44", "--t-end", str(t_end),
+            "--out", str(out), "--quiet"]
+    proc = subprocess.Popen([sys.executable, "-m", "harness.cli", *argv, "--jobs", "2"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env={**os.environ, "NUMBA_NUM_THREADS": "1"},
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        # both workers well into their runs (imports and cached kernels take ~3 s CPU)
+        while time.monotonic() < deadline and proc.poll() is None:
+            if sum(c >= 4.5 for c in _children_cpu_seconds(proc.pid)) >= 2:
+                break
+            time.sleep(0.1)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert not run_files(out), "a run finished before the signal: make the runs longer"
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)  # before the fix a worker could hang the pool here
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+        err = proc.stderr.read().decode()
+        proc.stderr.close()
+    assert rc == 143, err
+    ckpts = sorted((out / "checkpoints").glob("*.ckpt.nc"))
+    assert len(ckpts) == 2, err
+    saved = {}
+    for c in ckpts:
+        with xr.open_dataset(c) as ds:
+            saved[round(float(ds.attrs["t"]), 12)] = int(ds.attrs["steps"])
+    assert all(0.0 < t < t_end for t in saved)
+    assert main(argv + ["--json"]) == 0
+    for f in run_files(out):
+        if f.name.startswith("study_"):
+            continue
+        a = open_result(f, "run").attrs
+        assert round(float(a["resumed_at"]), 12) in saved, f.name
+        assert int(a["resumed_steps"]) == saved[round(float(a["resumed_at"]), 12)]
+        assert a["status"] == "ok" and float(a["t_reached"]) == pytest.approx(t_end)
+    assert not list((out / "checkpoints").glob("*.ckpt.nc"))  # removed once written
 
 
 # --------------------------------------------------------------------------
