@@ -17,6 +17,13 @@ from .spec import RunSpec
 FLUID, WALL, PISTON = 0, 1, 2
 KIND_NAMES = {FLUID: "fluid", WALL: "wall", PISTON: "piston"}
 
+#: a diverged run's Dataset carries the state the divergence was detected in as
+#: ``diverged_<field>`` on (particle) (:func:`add_diverged_state`); the harness moves
+#: them to the run file's ``diverged_state`` group (the snapshots stay the completed,
+#: finite ones), to show where and how a run blew up
+DIVERGED_PREFIX, DIVERGED_GROUP = "diverged_", "diverged_state"
+DIVERGED_FIELDS = ("x", "z", "u", "w", "p", "rho")
+
 
 @dataclass(frozen=True)
 class Domain:
@@ -149,3 +156,11 @@ class Problem:
 
     def count(self, kind: int) -> int:
         return int(np.count_nonzero(self.kind == kind))
+
+
+def add_diverged_state(ds, state: dict[str, np.ndarray]) -> None:
+    """What a backend adds to a diverged run's Dataset ``ds``: the state ``state``
+    (x, z, u, w, p, rho per particle, in the snapshots' particle order) in which the
+    divergence was detected, as ``diverged_<field>`` on (particle)."""
+    for name in DIVERGED_FIELDS:
+        ds[f"{DIVERGED_PREFIX}{name}"] = (("particle",), np.asarray(state[name], np.float64))

@@ -26,7 +26,7 @@ import xarray as xr
 from . import checkpoint, metrics, storage
 from .cases import get_case
 from .errors import HarnessError
-from .problem import KIND_NAMES, Problem
+from .problem import DIVERGED_GROUP, DIVERGED_PREFIX, KIND_NAMES, Problem
 from .provenance import collect
 from .registry import get_backend
 from .spec import RunSpec
@@ -232,12 +232,6 @@ def _resume_state(spec, backend, be, resume_from, ckpt_path):
         except HarnessError as exc:  # a stale or broken checkpoint: start afresh, say so
             warnings.warn(f"ignoring checkpoint {exc}", stacklevel=3)
     return None
-
-
-#: a backend returns the state a divergence was detected in as ``diverged_<field>`` on
-#: (particle); the run file keeps it in this group (the snapshots stay the completed,
-#: finite ones), to show where and how a run blew up
-DIVERGED_PREFIX, DIVERGED_GROUP = "diverged_", "diverged_state"
 
 
 def diverged_state(ds: xr.Dataset, names) -> xr.Dataset:

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import xarray as xr
 
-from backends.numba_ref.solver import add_diverged_state
+from harness.problem import add_diverged_state
 
 from . import sampling
 

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from harness.problem import FLUID, KIND_NAMES, PISTON, Problem
+from harness.problem import FLUID, KIND_NAMES, PISTON, Problem, add_diverged_state
 
 from . import boundaries, forces, integrator, probes
 from .compile import Kernels, reference_kernels
@@ -549,14 +549,6 @@ class Simulation:
             coords={"snapshot_time": np.asarray(taken, float), "particle": np.arange(n)},
             attrs=attrs,
         )
-
-
-def add_diverged_state(ds: xr.Dataset, state: dict[str, np.ndarray]) -> None:
-    """Add the state in which a divergence was detected as ``diverged_<field>`` on
-    (particle) (:func:`harness.runner.run_spec` moves them to the run file's
-    ``diverged_state`` group; the snapshots stay the completed, finite ones)."""
-    for name in ("x", "z", "u", "w", "p", "rho"):
-        ds[f"diverged_{name}"] = (("particle",), np.asarray(state[name], np.float64))
 
 
 def simulate(problem: Problem, progress=None) -> xr.Dataset:

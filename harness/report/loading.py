@@ -17,6 +17,7 @@ import xarray as xr
 
 from .. import storage
 from ..errors import HarnessError
+from ..problem import DIVERGED_GROUP
 from .formatting import _f, _int, _py
 
 #: the particle kinds of the run schema (harness.problem.KIND_NAMES)
@@ -171,8 +172,8 @@ def _read_run(rid: str, path: Path, tree: xr.DataTree) -> _Run:
             run.snap["p"] = np.asarray(p, float)
             run.snap["cats"] = _categories(root, last)
             run.last_time = float(times[last])
-    if "diverged_state" in tree.children:
-        _use_diverged_state(run, root, tree["diverged_state"].to_dataset(inherit=False))
+    if DIVERGED_GROUP in tree.children:
+        _use_diverged_state(run, root, tree[DIVERGED_GROUP].to_dataset(inherit=False))
     if "probes" in tree.children:
         run.probes = tree["probes"].to_dataset(inherit=False)
     return run
