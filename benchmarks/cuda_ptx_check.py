@@ -34,7 +34,7 @@ _RECORD = r"""
 import json, sys
 import numpy as np
 from harness.cases import get_case
-from harness.spec import make_spec
+from harness.resolve import make_spec
 from backends.cuda import solver
 
 def typ(a):

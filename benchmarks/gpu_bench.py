@@ -39,7 +39,7 @@ BYTES = {"float64": 34 * 8 + 4 * 4 + 32 * 4, "float32": 34 * 4 + 4 * 4 + 32 * 4}
 
 
 def _spec(scheme, nx, precision, steps, **extra):
-    from harness.spec import make_spec
+    from harness.resolve import make_spec
 
     ov = {"max_steps": steps, "precision": precision, **extra}
     return make_spec("taylor_green", scheme, nx=nx, t_end=1.0, output_times=(1.0,),

@@ -17,7 +17,7 @@ import pytest
 from backends.numba_parallel.solver import SortedSimulation
 from backends.numba_ref.solver import Simulation
 from harness.cases import get_case
-from harness.spec import make_spec
+from harness.resolve import make_spec
 
 pytestmark = pytest.mark.benchmark
 

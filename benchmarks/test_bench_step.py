@@ -12,7 +12,7 @@ import pytest
 
 from backends.numba_ref.solver import Simulation
 from harness.cases import get_case
-from harness.spec import make_spec
+from harness.resolve import make_spec
 
 pytestmark = pytest.mark.benchmark
 

@@ -20,31 +20,15 @@ from typing import Any, Sequence
 
 import xarray as xr
 
+from . import comparison
 from .cases import get_case
+from .comparison import CompareResult
 from .errors import SpecError
-from .runner import run_spec
-from .spec import RunSpec, make_spec
+from .runner import check_window_for, run_spec
 from .study import StudyResult, run_study
+from .sweep import spec_sweep
 
-
-def _specs(case: str, scheme: str | None, variant: str | None, *, nx=None, dp=None,
-           t_end=None, params: dict[str, Any] | None = None, seed: int = 0,
-           n_snapshots: int | None = None, output_times=None) -> list[RunSpec]:
-    if nx is not None and dp is not None:
-        raise SpecError("give either 'nx' or 'dp', not both")
-    values = nx if nx is not None else dp
-    key = "nx" if nx is not None else "dp"
-    if values is None:
-        values = [None]
-    elif not isinstance(values, (list, tuple)):
-        values = [values]
-    out = []
-    for v in values:
-        kw = {key: v} if v is not None else {}
-        out.append(make_spec(case, scheme or "auto", t_end=t_end, overrides=params or {},
-                             variant=variant, seed=seed, n_snapshots=n_snapshots,
-                             output_times=output_times, **kw))
-    return out
+__all__ = ["compare", "run", "verify", "verify_result"]
 
 
 def run(case: str, scheme: str | None = None, *, backend: str = "numba", nx: int | None = None,
@@ -54,7 +38,7 @@ def run(case: str, scheme: str | None = None, *, backend: str = "numba", nx: int
         ) -> xr.DataTree:
     """Run one simulation and return its run tree (root: snapshots, norms, attrs;
     child ``probes`` where the case has probes). Writes the run file under ``out``."""
-    (spec,) = _specs(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params,
+    (spec,) = spec_sweep(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params,
                      seed=seed, n_snapshots=n_snapshots, output_times=output_times)
     return run_spec(spec, backend, out).tree
 
@@ -78,11 +62,9 @@ def verify_result(case, scheme=None, *, backend="numba", nx=None, dp=None, t_end
                   variant=None, params=None, out=None, seed=0, progress_factory=None,
                   on_run=None, executor=None, cache: bool | str = True,
                   source: str = "", window=None) -> StudyResult:
-    specs = _specs(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
+    specs = spec_sweep(case, scheme, variant, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
     if len(specs) < 2:
         raise SpecError("a convergence study needs at least two resolutions")
-    from .runner import check_window_for
-
     window = check_window_for(specs, window)
     norms = get_case(case).study_norms()
     return run_study(specs, backend, norms, out, on_run=on_run,
@@ -90,11 +72,9 @@ def verify_result(case, scheme=None, *, backend="numba", nx=None, dp=None, t_end
                      source=source, window=window)
 
 
-def compare(case: str, variants: str | Sequence[str] = "table3", **kwargs):
+def compare(case: str, variants: str | Sequence[str] = "table3", **kwargs) -> CompareResult:
     """Compare scheme variants (``"table3"``, ``"SS,case4"``, ...) at several resolutions;
     see :func:`harness.comparison.compare`. Returns a
     :class:`~harness.comparison.CompareResult` (``.dataset``, ``.markdown``, ``.csv``,
     ``.figures``)."""
-    from .comparison import compare as _compare
-
-    return _compare(case, variants, **kwargs)
+    return comparison.compare(case, variants, **kwargs)

@@ -11,12 +11,14 @@ loop needs to continue exactly where it stopped:
 * every snapshot and every probe sample already taken, so the finished run file is
   the same as that of an uninterrupted run.
 
-The symplectic step of the reference backends carries nothing else from one step to
+The in-process backends save and restore it in one place, the time loop of
+:mod:`backends.driver`. Their symplectic step carries nothing else from one step to
 the next (the neighbour table, B, the free-surface flags and the wall pressure are
 recomputed from the fields at each force evaluation; the piston follows its law of
 motion in t), so a run resumed from a checkpoint is bit-identical to the
-uninterrupted run on the ``numba`` backend (tested), and agrees to round-off on
-``numba_parallel`` (whose cell sort restarts with the resumed run). A run extended
+uninterrupted run on the ``numba`` backend and on ``cuda`` (tested under numba's
+CUDA simulator, float64 and float32), and agrees to round-off on ``numba_parallel``
+(whose cell sort restarts with the resumed run). A run extended
 from a finished run file is bit-identical to a straight run when the first run's end
 time is also a time the straight run stops at (a snapshot or a probe sample time:
 steps are shortened to land on those); the wavemaker samples its probes every
@@ -70,6 +72,7 @@ class RunState:
     dt_min: float = math.inf
     dt_max: float = 0.0
     phase_times: dict[str, float] = field(default_factory=dict)
+    #: the boundary statistics, and the backend's own counters (``TimeLoop.counters``)
     stats: dict[str, int] = field(default_factory=dict)
     #: wall seconds spent on this run before the current process took it up
     wall_time: float = 0.0

@@ -14,42 +14,28 @@ import math
 import sys
 from pathlib import Path
 
+from . import crosscheck, perf
+from .api import verify_result
+from .cases import get_case
+from .cli_types import assignment, comma_list, positive_int
+from .comparison import compare
+from .console import fmt, print_table
 from .errors import HarnessError, SpecError
+from .executor import make_executor
+from .nightly import load_suite, print_night, run_nightly
+from .registry import describe_backends
+from .resolve import all_params
+from .runner import run_spec
+from .sweep import spec_sweep
 
 DEFAULT_OUT = Path("reports") / "runs"
-
-
-def _list(kind):
-    def parse(text: str):
-        try:
-            return [kind(v) for v in text.split(",") if v.strip()]
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}")
-    return parse
-
-
-def _assignment(text: str) -> tuple[str, str]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"--set expects NAME=VALUE, got {text!r}")
-    name, value = text.split("=", 1)
-    return name.strip(), value.strip()
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        v = 0
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
 
 
 def _executor_options() -> argparse.ArgumentParser:
     """How runs are executed: --jobs, --dask, --no-cache, --cached-only (shared by the sweeps)."""
     p = _OneLineParser(add_help=False)
     g = p.add_argument_group("execution")
-    g.add_argument("--jobs", "-j", type=_positive_int, default=None, metavar="N",
+    g.add_argument("--jobs", "-j", type=positive_int, default=None, metavar="N",
                    help="run N runs at once in a local process pool (default: one at a time)")
     g.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run on a Dask cluster: a scheduler address (tcp://host:8786) or "
@@ -64,8 +50,6 @@ def _executor_options() -> argparse.ArgumentParser:
 
 
 def _executor(args):
-    from .executor import make_executor
-
     return make_executor(jobs=args.jobs, dask=args.dask)
 
 
@@ -93,9 +77,9 @@ def _common(multi: bool, single_variant: bool = True) -> argparse.ArgumentParser
         p.add_argument("--variant", default=None,
                        help="named parameter preset (e.g. case4, SS)")
     if multi:
-        p.add_argument("--nx", type=_list(int), help="particles per side, comma-separated")
-        p.add_argument("--dp", type=_list(float), help="particle spacings, comma-separated")
-        p.add_argument("--window", type=_list(float), default=None, metavar="START,END",
+        p.add_argument("--nx", type=comma_list(int), help="particles per side, comma-separated")
+        p.add_argument("--dp", type=comma_list(float), help="particle spacings, comma-separated")
+        p.add_argument("--window", type=comma_list(float), default=None, metavar="START,END",
                        help="take the probe norms over START..END s of the stored series "
                             "(runs are found and kept with their own window; nothing is "
                             "rerun for this)")
@@ -103,7 +87,7 @@ def _common(multi: bool, single_variant: bool = True) -> argparse.ArgumentParser
         p.add_argument("--nx", type=int, help="particles per side")
         p.add_argument("--dp", type=float, help="particle spacing in metres")
     p.add_argument("--t-end", type=float, default=None, help="end time in seconds")
-    p.add_argument("--set", dest="params", action="append", type=_assignment, default=[],
+    p.add_argument("--set", dest="params", action="append", type=assignment, default=[],
                    metavar="NAME=VALUE", help="override a case or scheme parameter (repeatable)")
     p.add_argument("--seed", type=int, default=0, help="random seed (lattice perturbation)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder ({DEFAULT_OUT})")
@@ -135,13 +119,6 @@ def _progress_factory(args):
     return make
 
 
-def _fmt(v, spec=".3e"):
-    try:
-        return "nan" if v is None or not math.isfinite(float(v)) else format(float(v), spec)
-    except (TypeError, ValueError):
-        return str(v)
-
-
 TABLE_COLS = (("nx", "nx", "d"), ("dp", "dp", ".4g"), ("particles", "n_particles", "d"),
               ("steps", "steps", "d"), ("wall s", "wall_time", ".2f"),
               ("pst/s", "throughput", ".3g"))
@@ -153,27 +130,16 @@ def _row(values: dict, norms) -> list[str]:
         v = values.get(key)
         cells.append("-" if v is None or (isinstance(v, float) and not math.isfinite(v))
                      else format(int(v) if f == "d" else float(v), f))
-    cells += [_fmt(values.get(n)) for n in norms]
+    cells += [fmt(values.get(n)) for n in norms]
     cells.append(values.get("status", ""))
     return cells
 
 
-def _print_table(rows: list[list[str]], header: list[str], stream) -> None:
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
-    print("  ".join(h.rjust(w) for h, w in zip(header, widths)), file=stream)
-    for r in rows:
-        print("  ".join(c.rjust(w) for c, w in zip(r, widths)), file=stream)
-
-
 def _norm_labels(case):
-    from .cases import get_case
-
     return list(get_case(case).study_norms())
 
 
 def cmd_backends(args) -> int:
-    from .registry import describe_backends
-
     infos = describe_backends()
     if args.json:
         print(json.dumps([{
@@ -195,9 +161,6 @@ def cmd_backends(args) -> int:
 
 
 def cmd_params(args) -> int:
-    from .cases import get_case
-    from .spec import all_params
-
     case = get_case(args.case)
     rows = []
     for owner, p in all_params(args.case):
@@ -211,7 +174,7 @@ def cmd_params(args) -> int:
         print(json.dumps([dict(zip(("name", "owner", "default", "unit", "range", "doc"), r))
                           for r in rows], indent=2))
         return 0
-    _print_table(rows, ["name", "owner", "default", "unit", "allowed", "meaning"], sys.stdout)
+    print_table(rows, ["name", "owner", "default", "unit", "allowed", "meaning"], sys.stdout)
     return 0
 
 
@@ -221,10 +184,7 @@ def _summary(result_norms, **extra):
 
 
 def cmd_run(args) -> int:
-    from .api import _specs
-    from .runner import run_spec
-
-    (spec,) = _specs(args.case, args.scheme, args.variant, nx=args.nx, dp=args.dp,
+    (spec,) = spec_sweep(args.case, args.scheme, args.variant, nx=args.nx, dp=args.dp,
                      t_end=args.t_end, params=dict(args.params), seed=args.seed)
     factory = _progress_factory(args)
     progress = factory(spec) if factory else None
@@ -239,7 +199,7 @@ def cmd_run(args) -> int:
     out = sys.stderr if args.json else sys.stdout
     header = [c[0] for c in TABLE_COLS] + [f"L1 {n}" if n.startswith("l1") else n
                                            for n in norms] + ["status"]
-    _print_table([_row({**attrs, **res.norms}, norms)], header, out)
+    print_table([_row({**attrs, **res.norms}, norms)], header, out)
     if res.status != "ok":
         print(f"run {res.status}: {res.reason}", file=sys.stderr)
     print(f"run file: {res.path}", file=out)
@@ -252,8 +212,6 @@ def cmd_run(args) -> int:
 
 
 def cmd_verify(args) -> int:
-    from .api import verify_result
-
     norms = _norm_labels(args.case)
     out = sys.stderr if args.json else sys.stdout
     executor = _executor(args)
@@ -275,7 +233,7 @@ def cmd_verify(args) -> int:
         vals = {k: ds[k].values[i].item() for k in ds.data_vars if "dp" in ds[k].dims}
         vals["dp"] = float(ds["dp"].values[i])
         rows.append(_row(vals, norms))
-    _print_table(rows, header, out)
+    print_table(rows, header, out)
     print("", file=out)
     orders = {}
     for n in norms:
@@ -283,9 +241,9 @@ def cmd_verify(args) -> int:
         orders[n] = {k: float(f[k]) for k in ("order", "order_stderr", "order_ci_low",
                                                "order_ci_high", "gci_order", "gci_fine")}
         o = orders[n]
-        print(f"order of {n:10s}: {_fmt(o['order'], '.3f')} +- {_fmt(o['order_stderr'], '.3f')}"
-              f"  (95% CI {_fmt(o['order_ci_low'], '.3f')} .. {_fmt(o['order_ci_high'], '.3f')};"
-              f" three-grid {_fmt(o['gci_order'], '.3f')}, GCI_fine {_fmt(o['gci_fine'], '.2e')})",
+        print(f"order of {n:10s}: {fmt(o['order'], '.3f')} +- {fmt(o['order_stderr'], '.3f')}"
+              f"  (95% CI {fmt(o['order_ci_low'], '.3f')} .. {fmt(o['order_ci_high'], '.3f')};"
+              f" three-grid {fmt(o['gci_order'], '.3f')}, GCI_fine {fmt(o['gci_fine'], '.2e')})",
               file=out)
     print(f"study file: {res.path}", file=out)
     bad = [r for r in res.runs if r.status != "ok"]
@@ -304,8 +262,6 @@ def cmd_verify(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .comparison import compare
-
     if not args.nx and not args.dp:
         raise SpecError("give the resolutions with --dp (or --nx), comma-separated")
     out = sys.stderr if args.json else sys.stdout
@@ -344,8 +300,6 @@ def cmd_compare(args) -> int:
 
 
 def cmd_nightly(args) -> int:
-    from .nightly import load_suite, print_night, run_nightly
-
     suite = load_suite(args.suite)  # bad input: exit 2 before any work
     out = sys.stderr if args.json else sys.stdout
     executor = _executor(args)
@@ -376,7 +330,7 @@ def cmd_nightly(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from .report import build_report
+    from .report import build_report  # here: the report loads matplotlib
 
     res = build_report(args.paths, args.out, extra_json=args.benchmark_json or (),
                        history=args.history, title=args.title)
@@ -388,15 +342,11 @@ def cmd_report(args) -> int:
 
 
 def cmd_crosscheck(args) -> int:
-    from .crosscheck import run_cli
-
-    return run_cli(args)
+    return crosscheck.run_cli(args)
 
 
 def cmd_perf(args) -> int:
-    from .perf import run_cli
-
-    return run_cli(args)
+    return perf.run_cli(args)
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -465,16 +415,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="nightly history (columns night, metric, value[, threshold, verdict])")
     rp.add_argument("--title", default=None, help="page title")
     rp.set_defaults(func=cmd_report)
-    from .crosscheck import add_cli_arguments as _crosscheck_arguments
-    from .perf import add_cli_arguments as _perf_arguments
-
     xc = sub.add_parser("crosscheck", help="run one spec N steps on several backends and "
                                            "compare the fields with the first")
-    _crosscheck_arguments(xc)
+    crosscheck.add_cli_arguments(xc)
     xc.set_defaults(func=cmd_crosscheck)
     pf = sub.add_parser("perf", help="throughput, phase times, peak memory and cost exponent "
                                      "of backends over sizes")
-    _perf_arguments(pf)
+    perf.add_cli_arguments(pf)
     pf.set_defaults(func=cmd_perf)
     return parser
 

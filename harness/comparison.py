@@ -37,11 +37,18 @@ import pandas as pd
 import xarray as xr
 
 from . import storage
+from .atomic import write_text_atomic
+from .cases import get_case
 from .errors import SpecError
+from .executor import run_many
 from .provenance import collect
-from .runner import VARIABLE_META, RunResult
+from .runner import VARIABLE_META, RunResult, check_window, check_window_for, rescored
+from .schemes import SCHEMES
 from .spec import RunSpec
 from .study import RUN_FIELDS, fit_dataset
+from .sweep import spec_sweep
+from .variants import TABLE3, get_variant
+from .variants import variants as presets
 
 __all__ = ["CompareResult", "compare", "comparison_dataset", "resolve_variants",
            "comparison_table", "plot_comparison"]
@@ -66,8 +73,6 @@ def resolve_variants(variants: str | Sequence[str]) -> list[str]:
     A label is a preset name (``case1`` .. ``case11``, ``SS``, ``SSnew``) or a scheme
     name (``standard``, ``corrected``: that scheme with the case's defaults).
     """
-    from .variants import TABLE3, variants as presets
-
     if isinstance(variants, str):
         items = [v.strip() for v in variants.split(",") if v.strip()]
     else:
@@ -88,11 +93,10 @@ def resolve_variants(variants: str | Sequence[str]) -> list[str]:
 
 def variant_specs(case: str, label: str, *, nx=None, dp=None, t_end=None,
                   params: dict[str, Any] | None = None, seed: int = 0) -> list[RunSpec]:
-    from .api import _specs
-
     if label in SCHEME_LABELS:
-        return _specs(case, label, None, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
-    return _specs(case, None, label, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
+        return spec_sweep(case, label, None, nx=nx, dp=dp, t_end=t_end, params=params,
+                          seed=seed)
+    return spec_sweep(case, None, label, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
 
 
 def _coord_values(values: list[Any]) -> np.ndarray:
@@ -108,8 +112,6 @@ def _coord_values(values: list[Any]) -> np.ndarray:
 def comparison_dataset(labels: Sequence[str], runs: dict[str, list[RunResult]],
                        norm_names: Sequence[str]) -> xr.Dataset:
     """The ``variant`` x ``dp`` Dataset of finished runs (``runs[label]``: one per dp)."""
-    from .variants import variants as presets
-
     labels = list(labels)
     ordered = {lab: sorted(runs[lab], key=lambda r: -r.spec.dp) for lab in labels}
     dps = [r.spec.dp for r in ordered[labels[0]]]
@@ -333,8 +335,6 @@ def comparison_stem(case: str, backend: str, hashes: Sequence[str]) -> str:
 
 
 def _scheme_of(label: str) -> str:
-    from .variants import get_variant
-
     return label if label in SCHEME_LABELS else get_variant(label).scheme
 
 
@@ -343,9 +343,6 @@ def params_for(case: str, labels: Sequence[str], params: dict[str, Any] | None
     """The overrides each variant gets: a parameter of one scheme only (e.g. the
     corrected scheme's free-surface thresholds ``fs_*``) goes to the variants of that
     scheme and is left out for the others; a name no variant knows is an error."""
-    from .cases import get_case
-    from .schemes import SCHEMES
-
     params = dict(params or {})
     case_names = set(get_case(case).params)
     out, used = {}, set()
@@ -376,8 +373,6 @@ def finish_comparison(case: str, labels: Sequence[str], runs: dict[str, list[Run
     """Dataset, file, tables and figures of finished runs (used by nightly too);
     ``window`` = (start, end) re-evaluates the probe norms over that window of the
     stored series (:func:`harness.runner.rescored`)."""
-    from .runner import check_window, rescored
-
     window = check_window(window)
     runs = {lab: [rescored(r, window) for r in rs] for lab, rs in runs.items()}
     ds = comparison_dataset(labels, runs, norm_names)
@@ -393,12 +388,10 @@ def finish_comparison(case: str, labels: Sequence[str], runs: dict[str, list[Run
             hashes.append(f"window={window[0]!r},{window[1]!r}")
         stem = comparison_stem(case, str(ds.attrs["backend"]), hashes)
         res.path = storage.write_result(ds, out / f"{stem}.nc", kind="comparison")
-        from .executor import _write_text_atomic
-
         res.markdown = out / f"{stem}.md"
-        _write_text_atomic(res.markdown, table)
+        write_text_atomic(res.markdown, table)
         res.csv = out / f"{stem}.csv"
-        _write_text_atomic(res.csv, comparison_frame(ds).to_csv(index=False))
+        write_text_atomic(res.csv, comparison_frame(ds).to_csv(index=False))
         if plots:
             res.figures = plot_comparison(ds, out, stem)
     return res
@@ -418,9 +411,6 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
     >>> res.dataset["l1_u"].sel(variant="case4")      # L1 of u per dp
     >>> res.dataset["order"].sel(variant="SS", metric="l1_u")
     """
-    from .cases import get_case
-    from .executor import run_many
-
     labels = resolve_variants(variants)
     norm_names = list(norms) if norms else list(get_case(case).norms)
     unknown = [n for n in norm_names if n not in get_case(case).study_norms()]
@@ -428,8 +418,6 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
         raise SpecError(f"unknown norm '{unknown[0]}' for case '{case}'; "
                         f"known: {', '.join(get_case(case).study_norms())}")
     specs = build_specs(case, labels, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
-    from .runner import check_window_for
-
     window = check_window_for([s for lab in labels for s in specs[lab]], window)
     tasks = [(s, backend) for lab in labels for s in specs[lab]]
     results = run_many(tasks, out, executor=executor, cache=cache, source=source,

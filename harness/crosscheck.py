@@ -31,9 +31,11 @@ import xarray as xr
 
 from . import storage
 from .cases import get_case
+from .cli_types import assignment, positive_int
 from .errors import SpecError
+from .resolve import make_spec
 from .runner import RunResult, run_spec
-from .spec import RunSpec, make_spec
+from .spec import RunSpec
 
 FIELDS = ("x", "z", "u", "w", "rho", "p")
 TOL_FLOAT64 = 1e-10
@@ -262,21 +264,19 @@ def format_table(ds: xr.Dataset) -> str:
 # --------------------------------------------------------------------------
 
 def add_cli_arguments(p) -> None:
-    from .cli import _assignment, _positive_int
-
     p.add_argument("case", help="verification case")
     p.add_argument("--backends", required=True, metavar="A,B[,C]",
                    help="comma-separated backends, the first is the reference; NAME:float32 "
                         "runs a backend in single precision (e.g. numba,numba_parallel,"
                         "numba_parallel:float32)")
-    p.add_argument("--steps", type=_positive_int, default=100, help="time steps (default 100)")
+    p.add_argument("--steps", type=positive_int, default=100, help="time steps (default 100)")
     p.add_argument("--scheme", default="standard", choices=("standard", "corrected"))
     g = p.add_mutually_exclusive_group()
     g.add_argument("--nx", type=int, help="particles per side")
     g.add_argument("--dp", type=float, help="particle spacing in metres")
     p.add_argument("--dt", type=float, default=None,
                    help="fixed time step (default: dt_fixed if set, else CFL h / c0)")
-    p.add_argument("--set", dest="params", action="append", type=_assignment, default=[],
+    p.add_argument("--set", dest="params", action="append", type=assignment, default=[],
                    metavar="NAME=VALUE", help="override a case or scheme parameter (repeatable)")
     p.add_argument("--tol", type=float, default=TOL_FLOAT64,
                    help=f"largest relative difference of a float64 backend ({TOL_FLOAT64:g})")

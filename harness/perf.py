@@ -52,9 +52,11 @@ import xarray as xr
 
 from . import metrics, storage
 from .cases import get_case
+from .cli_types import assignment, positive_int
 from .errors import HarnessError, SpecError
 from .registry import get_backend
-from .spec import RunSpec, make_spec
+from .resolve import make_spec
+from .spec import RunSpec
 
 PHASES = ("neighbours", "renormalisation", "forces", "integration")
 DEFAULT_OUT = Path("reports") / "perf"
@@ -323,18 +325,16 @@ def write_plots(ds: xr.Dataset, out: Path, stem: str) -> list[Path]:
 # --------------------------------------------------------------------------
 
 def add_cli_arguments(p) -> None:
-    from .cli import _assignment, _positive_int
-
     p.add_argument("case", help="verification case")
     p.add_argument("--backends", default="numba", metavar="A,B",
                    help="comma-separated backends; the first is the speed-up reference")
     p.add_argument("--sizes", required=True, metavar="S1,S2,...",
                    help="resolutions: integers are nx (particles per side), decimals dp (m)")
     p.add_argument("--schemes", default="standard", metavar="standard[,corrected]")
-    p.add_argument("--steps", type=_positive_int, default=30, help="time steps per run (30)")
-    p.add_argument("--repeat", type=_positive_int, default=1,
+    p.add_argument("--steps", type=positive_int, default=30, help="time steps per run (30)")
+    p.add_argument("--repeat", type=positive_int, default=1,
                    help="runs per point, the fastest is kept (1)")
-    p.add_argument("--set", dest="params", action="append", type=_assignment, default=[],
+    p.add_argument("--set", dest="params", action="append", type=assignment, default=[],
                    metavar="NAME=VALUE", help="override a case or scheme parameter (repeatable)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder ({DEFAULT_OUT})")

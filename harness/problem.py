@@ -2,6 +2,8 @@
 
 The harness builds a :class:`Problem` from a case; backends only compute. Every
 array is float64 (or int8 for ``kind``) and has one entry per particle.
+``docs/backends.md`` describes the whole contract (what comes back, and what the
+harness does around a run).
 """
 
 from __future__ import annotations
@@ -23,6 +25,10 @@ KIND_NAMES = {FLUID: "fluid", WALL: "wall", PISTON: "piston"}
 #: finite ones), to show where and how a run blew up
 DIVERGED_PREFIX, DIVERGED_GROUP = "diverged_", "diverged_state"
 DIVERGED_FIELDS = ("x", "z", "u", "w", "p", "rho")
+
+#: bits of a run's ``probe_flag`` (time, probe): the Shepard sum at the velocity probe
+#: is below 0.5 (u, w are NaN); no free-surface crossing on the probe's vertical (eta NaN)
+FLAG_VELOCITY_THIN, FLAG_ETA_NONE = 1, 2
 
 
 @dataclass(frozen=True)
@@ -51,7 +57,8 @@ class PistonMotion:
 
     X(t) = F(t) * sum_k a_k sin(k (omega t + phase)), with the ramp
     F(s) = 1 - (1 - s)^3 (1 + 3 s), s = clamp(t / ramp_time, 0, 1) (zero slope at
-    both ends, REFERENCES.md). ``amplitudes[k-1]`` is a_k in metres.
+    both ends; ``docs/conventions.md``, "Piston wavemaker"). ``amplitudes[k-1]`` is
+    a_k in metres.
     """
 
     amplitudes: tuple[float, ...]
@@ -99,17 +106,13 @@ class DampingZone:
     v <- v * max(0, 1 - dt * lam * s^2), s = clamp((x - x0)/(x1 - x0), 0, 1).
     The paper prints the numerator as x - x1, which damps most at the zone's start
     and not at all at the wall; DualSPHysics (JDsDamping) uses x - x0, strongest at
-    the far wall, as here (REFERENCES.md, "Damping zone").
+    the far wall, as here (``docs/conventions.md``, "Damping zone"). The backends
+    apply it (fluid particles, once per step after the corrector).
     """
 
     x0: float
     x1: float
     lam: float
-
-    def factor(self, x, dt: float):
-        """The multiplier max(0, 1 - dt lam s^2) of the velocity at positions x."""
-        s = np.clip((np.asarray(x, float) - self.x0) / (self.x1 - self.x0), 0.0, 1.0)
-        return np.maximum(0.0, 1.0 - dt * self.lam * s * s)
 
 
 @dataclass

@@ -21,7 +21,7 @@ import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["Provenance", "collect", "TRACKED_PACKAGES"]
+__all__ = ["Provenance", "collect", "dist_version", "TRACKED_PACKAGES"]
 
 #: Distribution names whose versions every run records.
 TRACKED_PACKAGES: tuple[str, ...] = ("numpy", "numba", "xarray", "netCDF4", "scipy", "pandas")
@@ -67,7 +67,8 @@ class Provenance:
         return attrs
 
 
-def _dist_version(name: str, default: str) -> str:
+def dist_version(name: str, default: str) -> str:
+    """The installed version of distribution ``name``, or ``default`` when unknown."""
     try:
         return str(importlib.metadata.version(name))
     except Exception:  # PackageNotFoundError, broken metadata
@@ -148,7 +149,7 @@ def collect(repo_dir: str | os.PathLike[str] | None = None) -> Provenance:
     except Exception:
         n_cpus = 0
     return Provenance(
-        harness_version=_dist_version("sph-harness", _UNKNOWN_VERSION),
+        harness_version=dist_version("sph-harness", _UNKNOWN_VERSION),
         git_commit=commit,
         git_dirty=dirty,
         host=_safe(socket.gethostname, "unknown"),
@@ -156,5 +157,5 @@ def collect(repo_dir: str | os.PathLike[str] | None = None) -> Provenance:
         python=_safe(_platform.python_version, "unknown"),
         cpu_model=_safe(_cpu_model, "unknown"),
         n_cpus=n_cpus,
-        packages=tuple((name, _dist_version(name, _MISSING)) for name in TRACKED_PACKAGES),
+        packages=tuple((name, dist_version(name, _MISSING)) for name in TRACKED_PACKAGES),
     )

@@ -49,6 +49,7 @@ BUILTIN_BACKENDS: dict[str, tuple[str, str, str]] = {
     "numba": ("backends.numba_ref", "NumbaBackend", "numba"),
     "numba_parallel": ("backends.numba_parallel", "NumbaParallelBackend", "numba"),
     "cuda": ("backends.cuda", "CudaBackend", "numba"),
+    "dualsphysics": ("backends.dualsphysics", "DualSPHysicsBackend", "xarray"),
 }
 
 
@@ -83,7 +84,7 @@ class Backend:
 
     Subclasses set the class-level metadata and implement :meth:`run`. The
     harness calls :meth:`check` before any work and :meth:`run` with a fully
-    built problem; a backend returns the result schema of ``DESIGN.md`` and does
+    built problem; a backend returns the result schema of ``docs/backends.md`` and does
     no file I/O unless it wraps an external program.
     """
 

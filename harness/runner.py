@@ -6,6 +6,12 @@ analytical reference beside every simulated field, the error norms, provenance,
 and the atomic write of the run file. A backend that raises is recorded as
 ``failed`` with its message; a run that diverges is recorded as ``diverged`` with
 the time and reason; in both cases the completed snapshots are kept.
+
+:func:`run_spec` is three steps, each usable alone: :func:`prepare` (backend lookup
+and availability, the capability check, checkpoint path and resume state, the
+problem), :func:`execute` (the backend's ``run`` with the progress and checkpoint
+hooks, timed) and :func:`assemble` (references, norms, attributes, storage, the
+:class:`RunResult`). ``docs/backends.md`` describes the contract with a backend.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import traceback
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 import xarray as xr
@@ -30,6 +36,11 @@ from .problem import DIVERGED_GROUP, DIVERGED_PREFIX, KIND_NAMES, Problem
 from .provenance import collect
 from .registry import get_backend
 from .spec import RunSpec
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .cases.base import Case
+    from .provenance import Provenance
+    from .registry import Backend
 
 VARIABLE_META = {
     "x": ("m", "horizontal position"),
@@ -230,7 +241,8 @@ def _resume_state(spec, backend, be, resume_from, ckpt_path):
             return checkpoint.check_resumable(checkpoint.read(ckpt_path), spec, backend,
                                               be.version, str(ckpt_path))
         except HarnessError as exc:  # a stale or broken checkpoint: start afresh, say so
-            warnings.warn(f"ignoring checkpoint {exc}", stacklevel=3)
+            # stacklevel: the caller of run_spec (run_spec -> prepare -> here)
+            warnings.warn(f"ignoring checkpoint {exc}", stacklevel=4)
     return None
 
 
@@ -260,32 +272,95 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
     checkpoint or a finished run file) continues a run whose spec differs from this
     one only in its end time, snapshot times or error-norm window
     (:func:`harness.checkpoint.check_resumable`), e.g. to extend t = 10 s to 15 s.
+
+    Three steps: :func:`prepare` (everything that can refuse the run before any work),
+    :func:`execute` (the backend's ``run``, timed) and :func:`assemble` (references,
+    norms, attributes, the run file).
     """
+    prep = prepare(spec, backend, out_dir, resume_from=resume_from,
+                   checkpoint_path=checkpoint_path)
+    done = execute(prep, progress, checkpoint_every)
+    return assemble(prep, done, out_dir)
+
+
+@dataclass
+class PreparedRun:
+    """A run ready to start: its backend, case and built problem (:func:`prepare`)."""
+
+    spec: RunSpec
+    backend: str
+    be: Backend
+    case: Case
+    problem: Problem
+    #: where this run keeps its checkpoint (None: nowhere)
+    checkpoint_path: Path | None
+
+
+@dataclass
+class ExecutedRun:
+    """What the backend returned (or the ``failed`` stand-in) and how long it took."""
+
+    ds: xr.Dataset
+    status: str
+    reason: str
+    wall: float
+    started: dt.datetime
+    ended: dt.datetime
+    provenance: Provenance
+
+
+def prepare(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None = None, *,
+            resume_from: str | Path | None = None,
+            checkpoint_path: str | Path | None = None) -> PreparedRun:
+    """Look the backend up and check that it is available and takes ``spec``; find the
+    checkpoint path (given, or beside the run file under ``out_dir``) and the state to
+    resume from; build the problem. Raises :class:`HarnessError` before any work."""
     be = get_backend(backend)
     ok, why = be.available()
     if not ok:
         raise HarnessError(f"backend '{backend}' is not available here: {why}")
     be.check(spec)
     if checkpoint_path is None and out_dir is not None:
-        checkpoint_path = checkpoint.path_for(storage.run_path(
-            out_dir, spec.case, spec.scheme, spec.dp, backend, spec.content_hash()))
+        checkpoint_path = checkpoint.path_for(_run_file(out_dir, spec, backend))
     resume = _resume_state(spec, backend, be, resume_from, checkpoint_path)
     case = get_case(spec.case)
     problem: Problem = case.build(spec)
-    problem.progress = progress
     problem.resume = resume
-    if checkpoint_path is not None and be.resumable and checkpoint_every > 0:
-        ck_file = Path(checkpoint_path)
+    return PreparedRun(spec, backend, be, case, problem,
+                       None if checkpoint_path is None else Path(checkpoint_path))
 
-        def save(state, _path=ck_file):
-            _path.parent.mkdir(parents=True, exist_ok=True)
-            checkpoint.write(_path, state, spec, backend, be.version)
-        problem.checkpoint = checkpoint.Checkpointer(save, float(checkpoint_every))
+
+def _run_file(out_dir: str | Path, spec: RunSpec, backend: str) -> Path:
+    return storage.run_path(out_dir, spec.case, spec.scheme, spec.dp, backend,
+                            spec.content_hash())
+
+
+def _attach_checkpointer(prep: PreparedRun, every: float) -> None:
+    """``problem.checkpoint``: save the backend's state to the run's checkpoint path
+    every ``every`` wall seconds, when the backend can resume and there is a path."""
+    if prep.checkpoint_path is None or not prep.be.resumable or not every > 0:
+        return
+    spec, backend, version = prep.spec, prep.backend, prep.be.version
+
+    def save(state, _path=prep.checkpoint_path):
+        _path.parent.mkdir(parents=True, exist_ok=True)
+        checkpoint.write(_path, state, spec, backend, version)
+    prep.problem.checkpoint = checkpoint.Checkpointer(save, float(every))
+
+
+def execute(prep: PreparedRun, progress: Callable[[float, int], None] | None = None,
+            checkpoint_every: float = CHECKPOINT_EVERY) -> ExecutedRun:
+    """Call the backend's ``run`` with the progress and checkpoint hooks, timed. A
+    :class:`HarnessError` passes through; any other exception is recorded as a
+    ``failed`` run (an empty Dataset with its message and traceback)."""
+    problem = prep.problem
+    problem.progress = progress
+    _attach_checkpointer(prep, checkpoint_every)
     prov = collect()
     started = dt.datetime.now(dt.timezone.utc)
     t0 = time.perf_counter()
     try:
-        ds = be.run(problem)
+        ds = prep.be.run(problem)
         status, reason = str(ds.attrs.get("status", "ok")), str(ds.attrs.get("reason", ""))
     except HarnessError:
         raise
@@ -297,7 +372,16 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
         ds.attrs["traceback"] = traceback.format_exc()[-4000:]
     wall = time.perf_counter() - t0
     ended = dt.datetime.now(dt.timezone.utc)
+    return ExecutedRun(ds, status, reason, wall, started, ended, prov)
 
+
+def assemble(prep: PreparedRun, done: ExecutedRun,
+             out_dir: str | Path | None = None) -> RunResult:
+    """The run's tree: snapshots with their references and norms at the root, the
+    ``probes`` and ``diverged_state`` groups, every attribute; written atomically under
+    ``out_dir`` when given (then the checkpoint goes); the :class:`RunResult`."""
+    spec, case, ds = prep.spec, prep.case, done.ds
+    status, reason = done.status, done.reason
     probe_vars = [v for v in ds.data_vars if str(v).startswith("probe_")]
     div_vars = [v for v in ds.data_vars if str(v).startswith(DIVERGED_PREFIX)]
     snaps = ds.drop_vars(probe_vars + div_vars
@@ -307,6 +391,32 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
     if storage.check_finite(snaps) and status == "ok":
         status, reason = "diverged", "non-finite values in the stored fields"
 
+    attrs = run_attrs(prep, done, status, reason)
+    children = {}
+    if probe_vars:
+        probes = case.probe_dataset(spec, prep.problem, ds)
+        _annotate(probes)
+        children["probes"] = xr.DataTree(probes)
+        attrs.update(case.probe_norms(spec, probes))
+    snaps.attrs = attrs
+    if div_vars and status == "diverged":
+        children[DIVERGED_GROUP] = xr.DataTree(diverged_state(ds, div_vars))
+    tree = xr.DataTree(snaps, children=children)
+    path = None
+    if out_dir is not None:
+        path = _run_file(out_dir, spec, prep.backend)
+        storage.write_run(tree, path)
+    ckpt = prep.checkpoint_path
+    if ckpt is not None and ckpt.exists():
+        ckpt.unlink()  # the run file now holds everything it held
+    return RunResult(spec, prep.backend, tree, path, status, reason, final_norms(tree))
+
+
+def run_attrs(prep: PreparedRun, done: ExecutedRun, status: str, reason: str) -> dict:
+    """The run file's global attributes: the spec and every parameter, the problem's
+    facts, counts, timing and throughput, the backend's own attributes, provenance."""
+    spec, problem, backend, ds = prep.spec, prep.problem, prep.backend, done.ds
+    wall = done.wall
     steps = int(ds.attrs.get("steps", 0))
     new_steps = steps - int(ds.attrs.get("resumed_steps", 0))
     attrs = {
@@ -331,9 +441,9 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
         "throughput": problem.n * new_steps / wall if wall > 0 else math.nan,
         "throughput_units": "particle-steps per second",
         "backend": backend,
-        "backend_version": be.version,
-        "start_time": started.isoformat(),
-        "end_time": ended.isoformat(),
+        "backend_version": prep.be.version,
+        "start_time": done.started.isoformat(),
+        "end_time": done.ended.isoformat(),
         "status": status,
         "reason": reason,
         "spec_hash": spec.content_hash(),
@@ -342,27 +452,9 @@ def run_spec(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None =
         **{f"scheme_{k}": v for k, v in spec.scheme_params.items()},
         **problem.attrs,
         **{k: v for k, v in ds.attrs.items() if k not in ("status", "reason", "steps")},
-        **prov.as_attrs(),
+        **done.provenance.as_attrs(),
     }
-    nx = case.nx_of(spec.case_params, spec.dp)
+    nx = prep.case.nx_of(spec.case_params, spec.dp)
     if nx is not None:
         attrs["nx"] = nx
-    snaps.attrs = attrs
-    children = {}
-    if probe_vars:
-        probes = case.probe_dataset(spec, problem, ds)
-        _annotate(probes)
-        children["probes"] = xr.DataTree(probes)
-        attrs.update(case.probe_norms(spec, probes))
-        snaps.attrs = attrs
-    if div_vars and status == "diverged":
-        children[DIVERGED_GROUP] = xr.DataTree(diverged_state(ds, div_vars))
-    tree = xr.DataTree(snaps, children=children)
-    path = None
-    if out_dir is not None:
-        path = storage.run_path(out_dir, spec.case, spec.scheme, spec.dp, backend,
-                                spec.content_hash())
-        storage.write_run(tree, path)
-    if checkpoint_path is not None and Path(checkpoint_path).exists():
-        Path(checkpoint_path).unlink()  # the run file now holds everything it held
-    return RunResult(spec, backend, tree, path, status, reason, final_norms(tree))
+    return attrs

@@ -3,7 +3,7 @@
 A study Dataset has the dimension ``dp`` (finest last after sorting by dp
 descending) with the run figures and norms, and the dimension ``metric`` with the
 least-squares observed order of each norm, its standard error and 95 % interval
-(REFERENCES.md, "Verification metrics"), plus Roache's three-grid order,
+(``docs/conventions.md``, "Verification metrics"), plus Roache's three-grid order,
 Richardson extrapolation and GCI when the last three resolutions have a constant
 refinement ratio. Runs that did not finish ``ok`` are kept in the table with
 their status and left out of the fits.

@@ -9,7 +9,7 @@ purely sinusoidal paddle generates. F is the start-up ramp
 
     F(s) = 1 - (1 - s)^3 (1 + 3 s),   s = clip(t / t_ramp, 0, 1),
 
-whose slope is zero at both ends (REFERENCES.md, "Piston wavemaker"); with
+whose slope is zero at both ends (``docs/conventions.md``, "Piston wavemaker"); with
 t_ramp = 0 the ramp is off (F = 1). The solver takes the motion as
 X(t) = F(t) sum_n a_n sin(n (omega t + phi)); :func:`paddle_amplitudes` gives
 (a_1, a_2) = (S0/2, a2).
@@ -88,7 +88,7 @@ def _ramp_s(t, ramp_time):
 def ramp(t, ramp_time):
     """F = 1 - (1 - s)^3 (1 + 3 s), s = clip(t / ramp_time, 0, 1); F = 1 when ramp_time = 0.
 
-    Start-up ramp of the paddle motion (REFERENCES.md, "Piston wavemaker").
+    Start-up ramp of the paddle motion (``docs/conventions.md``, "Piston wavemaker").
     """
     t = np.asarray(t, float)
     if ramp_time == 0:

@@ -1,6 +1,6 @@
 """Second-order Stokes wave in water of finite depth (Dean & Dalrymple 1991, ch. 11; Fenton 1985).
 
-Conventions (REFERENCES.md): theta = k x - omega t; z from the still-water
+Conventions (``docs/conventions.md``): theta = k x - omega t; z from the still-water
 level, positive up, bed at z = -d; k from the linear dispersion relation.
 
     eta = (H/2) cos(theta) + (k H^2/16) cosh(kd) (2 + cosh 2kd) / sinh^3(kd) cos(2 theta)
@@ -58,7 +58,9 @@ def second_order_eta_coefficient(kd: float) -> float:
 
 
 def ursell_number(height, wavelength, depth):
-    """Ursell number U_r = H L^2 / d^3 (Ursell 1953; REFERENCES.md "Second-order Stokes wave")."""
+    """Ursell number U_r = H L^2 / d^3 (Ursell 1953; ``docs/conventions.md``, "Stokes wave").
+
+    Second-order theory holds below :data:`URSELL_LIMIT`."""
     return np.asarray(height, float) * np.asarray(wavelength, float) ** 2 / np.asarray(depth, float) ** 3
 
 
@@ -88,7 +90,7 @@ def validity(height: float, wavelength: float, depth: float) -> StokesValidity:
 class StokesWave2:
     """Regular progressive Stokes wave of height H, period T in depth d, to order 1 or 2.
 
-    ``order=2`` (default) gives the second-order solution of REFERENCES.md;
+    ``order=2`` (default) gives the second-order solution of the module doc;
     ``order=1`` keeps only the linear (Airy) terms.
     """
 

@@ -3,8 +3,9 @@
 u = -U e^{bt} cos(2 pi x/L) sin(2 pi y/L),  v = U e^{bt} sin(2 pi x/L) cos(2 pi y/L),
 p = -rho U^2 e^{2bt} (cos(4 pi x/L) + cos(4 pi y/L)) / 4,   b = -8 pi^2 nu / L^2.
 
-It solves the incompressible Navier-Stokes equations exactly (see REFERENCES.md;
-Taylor and Green 1937). Here ``y`` is the harness's second coordinate ``z``.
+It solves the incompressible Navier-Stokes equations exactly (Taylor and Green 1937;
+``docs/conventions.md``, "Taylor-Green vortex", gives the check values). Here ``y``
+is the harness's second coordinate ``z``.
 """
 
 from __future__ import annotations

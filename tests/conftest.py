@@ -24,7 +24,8 @@ import pytest
 from scipy import integrate
 from scipy.special import j0, j1
 
-from backends.numba_ref.kernels import CUBIC, kernel_w
+from backends.sph.cpu import kernel_w
+from backends.sph.ids import CUBIC
 
 
 class LatticePoisson:

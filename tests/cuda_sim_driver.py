@@ -23,8 +23,9 @@ import sys
 import numpy as np
 
 from harness.cases import get_case
+from harness.problem import PISTON
 from harness.registry import get_backend
-from harness.spec import make_spec
+from harness.resolve import make_spec
 
 FIELDS = ("x", "z", "u", "w", "rho", "p")
 VARIED = {"viscosity": "laminar+artificial", "alpha": 0.1, "ddt": "molteni",
@@ -148,7 +149,7 @@ def run_wavemaker(name: str) -> dict:
     res["abs"] = {f: float(np.abs(got[f].values[-1] - ref[f].values[-1]).max())
                   for f in ("u", "w")}
     # the piston really moved, to x0 + X(t) with u = X'(t)
-    piston = pb.kind == 2
+    piston = pb.kind == PISTON
     xp, up, _ = pb.piston.state(float(got["snapshot_time"].values[-1]))
     res["piston"] = {"X": xp, "u": up,
                      "x_err": float(np.abs(got["x"].values[-1][piston]

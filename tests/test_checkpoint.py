@@ -14,8 +14,8 @@ from backends.numba_ref import solver
 from harness import checkpoint, storage
 from harness.cli import main
 from harness.errors import HarnessError, StorageError
+from harness.resolve import make_spec
 from harness.runner import run_spec
-from harness.spec import make_spec
 
 TINY_FLUME = {"flume_length": 2.0, "probe_x": 1.0}
 

@@ -13,8 +13,8 @@ import xarray as xr
 
 from harness.cases import get_case
 from harness.cli import main
+from harness.resolve import make_spec
 from harness.schemes import SCHEMES
-from harness.spec import make_spec
 
 CASE = get_case("taylor_green")
 
@@ -100,10 +100,10 @@ def test_params_listing_shows_the_corrected_schemes_own_defaults(capsys):
 def test_params_of_an_unknown_case(capsys):
     rc, out, err = _run(capsys, "params", "dam_break")
     assert rc == 2
-    from harness.cases import CASES
+    from harness.cases import list_cases
 
     assert err.strip().splitlines() == ["sph-harness: error: unknown case 'dam_break'; "
-                                        f"known: {', '.join(CASES)}"]
+                                        f"known: {', '.join(list_cases())}"]
 
 
 # --------------------------------------------------------------------------

@@ -17,8 +17,8 @@ from harness import storage
 from harness.cli import main
 from harness.crosscheck import crosscheck, parse_backends
 from harness.errors import CapabilityError, SpecError
+from harness.resolve import make_spec
 from harness.runner import run_spec
-from harness.spec import make_spec
 
 STEPS = 100
 FLOAT32_TOL = 5e-3

@@ -43,7 +43,7 @@ from pathlib import Path
 import pytest
 
 from harness.errors import CapabilityError
-from harness.spec import make_spec
+from harness.resolve import make_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -287,9 +287,3 @@ def test_capabilities_and_precision_choice():
     assert be.precision_of(spec) == "float32"
     with pytest.raises(ValueError, match="precision"):
         CudaBackend(precision="float16")
-
-
-def test_gpu_check_script_parses():
-    proc = subprocess.run(["bash", "-n", str(ROOT / "benchmarks" / "gpu_check.sh")],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr

@@ -2,7 +2,8 @@
 
 Real Taylor-Green runs at nx = 16..32 and t_end = 0.02 (a fraction of a second each).
 "Executed" counts the calls of the runner (``harness.executor.run_spec``), so a test
-can tell a run that was done from one that was loaded.
+can tell a run that was done from one that was loaded. The run keys, the cache and
+the source fingerprint are :mod:`harness.runcache`.
 """
 
 from __future__ import annotations
@@ -20,10 +21,12 @@ import pytest
 import xarray as xr
 
 import harness.executor as ex
+from harness import runcache
 from harness.cli import main
-from harness.executor import (InProcessExecutor, ProcessPoolExecutor, RunKey, Task,
-                              find_cached, run_key, run_many)
-from harness.spec import make_spec
+from harness.errors import SpecError
+from harness.executor import InProcessExecutor, ProcessPoolExecutor, run_many
+from harness.resolve import make_spec
+from harness.runcache import INDEX_DIR, RunKey, Task, find_cached, run_key
 from harness.storage import open_result
 
 T_END = 0.02
@@ -73,7 +76,7 @@ def test_a_finished_run_is_loaded_not_rerun(tmp_path, executed):
     attrs = open_result(first[0].path, "run").attrs
     key = run_key(tasks[0][0], "numba")
     assert attrs["run_key"] == key.id and key.matches(attrs)
-    entry = json.loads((tmp_path / ex.INDEX_DIR / f"{key.id}.json").read_text())
+    entry = json.loads((tmp_path / INDEX_DIR / f"{key.id}.json").read_text())
     assert entry["status"] == "ok" and (tmp_path / entry["path"]) == first[0].path
     # --no-cache reruns
     run_many(tasks, tmp_path, cache=False)
@@ -124,11 +127,11 @@ def test_a_file_is_done_only_when_it_is_a_complete_run_of_the_key(tmp_path, exec
     (third,) = run_many([(spec(16), "numba")], tmp_path)
     assert len(executed) == 3 and third.path.is_file()
     # a run file without an index entry (killed between the two writes) is found
-    for f in (tmp_path / ex.INDEX_DIR).iterdir():
+    for f in (tmp_path / INDEX_DIR).iterdir():
         f.unlink()
     (fourth,) = run_many([(spec(16), "numba")], tmp_path)
     assert len(executed) == 3 and fourth.cached
-    assert len(list((tmp_path / ex.INDEX_DIR).iterdir())) == 1  # repaired
+    assert len(list((tmp_path / INDEX_DIR).iterdir())) == 1  # repaired
 
 
 def test_a_failed_run_is_recorded_does_not_stop_the_others_and_is_retried(
@@ -235,7 +238,7 @@ def test_a_killed_sweep_resumes_with_nothing_lost_and_no_duplicate(tmp_path, exe
     try:
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline and proc.poll() is None:
-            idx = out / ex.INDEX_DIR
+            idx = out / INDEX_DIR
             if idx.is_dir() and any(idx.glob("*.json")) and run_files(out):
                 break
             time.sleep(0.1)
@@ -255,7 +258,7 @@ def test_a_killed_sweep_resumes_with_nothing_lost_and_no_duplicate(tmp_path, exe
     assert open_result(first, "run").attrs["start_time"] == started
     runs = [f for f in run_files(out) if not f.name.startswith("study_")]
     assert len(runs) == 3
-    assert len(list((out / ex.INDEX_DIR).glob("*.json"))) == 3
+    assert len(list((out / INDEX_DIR).glob("*.json"))) == 3
 
 
 def _children_cpu_seconds(pid: int) -> list[float]:
@@ -279,7 +282,7 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
     """SIGTERM to the parent (``kill``, a batch scheduler) of a ``--jobs 2`` sweep: each
     worker's run saves its checkpoint, nothing hangs, and the next sweep continues both
     runs from their checkpoints instead of from t = 0."""
-    t_end = 2.0
+    t_end = 1.0
     run_many([(spec(16), "numba")], tmp_path / "warm")  # the kernels in numba's disk cache
     out = tmp_path / "sweep"
     argv = ["verify", "taylor_green", "--nx", "40,44", "--t-end", str(t_end),
@@ -290,9 +293,11 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
                             start_new_session=True)
     try:
         deadline = time.monotonic() + 120
-        # both workers well into their runs (imports and cached kernels take ~3 s CPU)
+        # both workers well into their runs: imports and loading the cached kernels take
+        # 4-6 s CPU (measured: 4.2 s to import the harness and the reference backend), a
+        # run here ~30 s, so 9 s is inside the step loop of both
         while time.monotonic() < deadline and proc.poll() is None:
-            if sum(c >= 4.5 for c in _children_cpu_seconds(proc.pid)) >= 2:
+            if sum(c >= 9.0 for c in _children_cpu_seconds(proc.pid)) >= 2:
                 break
             time.sleep(0.1)
         assert proc.poll() is None, proc.stderr.read().decode()
@@ -338,7 +343,7 @@ def test_process_pool_and_dask_give_the_same_norms_as_in_process(tmp_path):
     pool = run_many(tasks, tmp_path / "pool", executor=ProcessPoolExecutor(2))
     assert _norms(pool) == _norms(ref)
     assert all(r.path.parent == tmp_path / "pool" and r.path.is_file() for r in pool)
-    assert len(list((tmp_path / "pool" / ex.INDEX_DIR).glob("*.json"))) == 3
+    assert len(list((tmp_path / "pool" / INDEX_DIR).glob("*.json"))) == 3
     # written by the workers, found by the parent's cache
     assert all(find_cached(Task(s, b).keyed(), tmp_path / "pool") for s, b in tasks)
 
@@ -394,7 +399,7 @@ def test_cached_only_runs_nothing_and_names_what_is_missing(tmp_path, executed):
     with pytest.raises(MissingRunsError):
         run_many(tasks[:1], tmp_path / "empty", cache="only")
     assert not (tmp_path / "empty").exists()
-    with pytest.raises(ex.SpecError, match="cache must be"):
+    with pytest.raises(SpecError, match="cache must be"):
         run_many(tasks[:1], tmp_path, cache="sometimes")
 
 
@@ -430,4 +435,75 @@ def test_run_key_identity():
     assert k == run_key(make_spec("taylor_green", "standard", nx=16, t_end=T_END), "numba")
     assert k.id != run_key(s, "numba", source="abc").id
     assert k.id != RunKey(k.spec_hash, k.backend, k.backend_version, "9.9").id
-    assert len(ex.source_fingerprint()) == 16
+    assert len(runcache.source_fingerprint()) == 16
+
+
+# --------------------------------------------------------------------------
+# the source fingerprint: the code that produces results, listed
+# --------------------------------------------------------------------------
+
+#: harness modules that only orchestrate or present results (everything else in
+#: harness/ must be listed in runcache.RESULT_SOURCES)
+NOT_RESULT_SOURCES = {
+    "harness/__init__.py", "harness/api.py", "harness/atomic.py", "harness/cli.py",
+    "harness/cli_types.py", "harness/comparison.py", "harness/console.py",
+    "harness/crosscheck.py", "harness/errors.py", "harness/executor.py",
+    "harness/figures.py", "harness/perf.py", "harness/provenance.py",
+    "harness/registry.py", "harness/runcache.py", "harness/study.py", "harness/sweep.py",
+}
+NOT_RESULT_FOLDERS = ("harness/nightly/", "harness/report/")
+
+
+def test_every_harness_module_is_classified_for_the_fingerprint():
+    root = Path(runcache.__file__).resolve().parent
+    listed = {name for name, _ in runcache.result_source_files()}
+    for f in sorted(root.rglob("*.py")):
+        name = f.relative_to(root.parent).as_posix()
+        if name in NOT_RESULT_SOURCES or name.startswith(NOT_RESULT_FOLDERS):
+            assert name not in listed, f"{name} only presents results but is fingerprinted"
+        else:
+            assert name in listed, (f"{name}: add it to runcache.RESULT_SOURCES when a change "
+                                    "to it can change a run's result, else to "
+                                    "NOT_RESULT_SOURCES here")
+    # every entry of the list names something that exists
+    for entry in runcache.RESULT_SOURCES:
+        assert runcache.result_source_files([entry]), f"{entry} matches no file"
+    assert {"harness/runner.py", "harness/spec.py", "harness/cases/base.py",
+            "backends/numba_ref/solver.py", "references/taylor_green.py"} <= listed
+
+
+def _fake_packages(root: Path) -> None:
+    files = {
+        "harness/__init__.py": "", "harness/spec.py": "SPEC = 1\n",
+        "harness/runner.py": "RUN = 1\n", "harness/cli.py": "CLI = 1\n",
+        "harness/cases/__init__.py": "", "harness/cases/base.py": "CASE = 1\n",
+        "harness/report/__init__.py": "", "harness/report/render.py": "HTML = 1\n",
+        "harness/nightly/night.py": "NIGHT = 1\n",
+        "backends/__init__.py": "", "backends/numba_ref/solver.py": "STEP = 1\n",
+        "references/__init__.py": "", "references/taylor_green.py": "TG = 1\n",
+    }
+    for name, text in files.items():
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        (root / name).write_text(text)
+
+
+def test_a_report_edit_keeps_the_fingerprint_and_a_backend_edit_changes_it(
+        tmp_path, monkeypatch):
+    _fake_packages(tmp_path)
+    monkeypatch.setattr(runcache, "_package_dir", lambda name: tmp_path / name)
+    names = [n for n, _ in runcache.result_source_files()]
+    assert "backends/numba_ref/solver.py" in names and "harness/cases/base.py" in names
+    assert not [n for n in names if n.startswith(("harness/report/", "harness/nightly/"))]
+    before = runcache.source_fingerprint()
+    for presentation in ("harness/report/render.py", "harness/nightly/night.py",
+                         "harness/cli.py"):
+        (tmp_path / presentation).write_text("EDITED = 2\n")
+    (tmp_path / "harness/report/sections.py").write_text("NEW = 1\n")  # a new report module
+    assert runcache.source_fingerprint() == before
+    seen = [before]
+    for changed in ("backends/numba_ref/solver.py", "harness/cases/base.py",
+                    "harness/spec.py", "references/stokes.py"):  # the last one is new
+        (tmp_path / changed).write_text("CHANGED = 1\n")
+        seen.append(runcache.source_fingerprint())
+        assert len(set(seen)) == len(seen), f"editing {changed} kept the fingerprint"
+

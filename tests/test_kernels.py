@@ -1,4 +1,5 @@
-"""Smoothing kernels of the numba backend: normalisation, derivative, support, lattice sums."""
+"""Smoothing kernels (``backends.sph``, compiled for the CPU): normalisation, derivative,
+support, lattice sums; and the float32 hygiene of the shared equations."""
 
 from __future__ import annotations
 
@@ -8,10 +9,11 @@ import numpy as np
 import pytest
 from scipy import integrate
 
-from backends.numba_ref.kernels import CUBIC, KERNEL_IDS, SUPPORT, WENDLAND, kernel_f, kernel_w
+from backends.sph.cpu import kernel_f, kernel_w
+from backends.sph.ids import CUBIC, KERNEL_IDS, SUPPORT, WENDLAND
 
 KERNELS = pytest.mark.parametrize("kernel", [WENDLAND, CUBIC], ids=["wendland", "cubic"])
-# h/dp of DualSPHysics's default coefh = 0.866025 (REFERENCES.md: h = coefh sqrt(2) dp)
+# h/dp of DualSPHysics's default coefh = 0.866025 (docs/conventions.md: h = coefh sqrt(2) dp)
 COEFH = 0.866025
 H_OVER_DP = COEFH * math.sqrt(2.0)
 
@@ -35,7 +37,7 @@ def test_integral_over_the_plane_is_one(kernel, h):
 
 
 def test_wendland_matches_its_closed_form():
-    # REFERENCES.md: W = 7/(4 pi h^2) (1 - q/2)^4 (2q + 1)
+    # Wendland C2 (docs/equations.md): W = 7/(4 pi h^2) (1 - q/2)^4 (2q + 1)
     h = 0.3
     for q in (0.0, 0.25, 0.9, 1.0, 1.6, 1.99):
         expect = 7.0 / (4.0 * math.pi * h * h) * (1 - q / 2) ** 4 * (2 * q + 1)
@@ -151,3 +153,65 @@ def test_gradient_sum_vanishes_on_a_full_regular_lattice(kernel, h_over_dp):
     assert scale > 1.0 / h  # the individual terms are large: the cancellation is real
     assert abs(gx) < 1e-14 * scale
     assert abs(gz) < 1e-14 * scale
+
+
+# --------------------------------------------------------------------------
+# the shared equations (backends.sph): one source, every target
+# --------------------------------------------------------------------------
+
+def _shared_sources():
+    import ast
+    import inspect
+
+    from backends.sph import equations, pairs
+
+    return [(m.__name__, ast.parse(inspect.getsource(m))) for m in (equations, pairs)]
+
+
+def test_shared_equations_write_every_float_constant_through_F():
+    """A bare float literal in the shared source would make the float32 CUDA kernels
+    compute in float64: every float constant of a function is an argument of F(...)."""
+    import ast
+
+    bare = []
+    for name, tree in _shared_sources():
+        wrapped = set()
+        for node in ast.walk(tree):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                    and node.func.id == "F"):
+                for a in ast.walk(node):
+                    wrapped.add(id(a))
+        for fn in (n for n in tree.body if isinstance(n, ast.FunctionDef)):
+            for node in ast.walk(fn):
+                if (isinstance(node, ast.Constant) and isinstance(node.value, float)
+                        and id(node) not in wrapped):
+                    bare.append(f"{name}.{fn.name}: {node.value!r} (line {node.lineno})")
+    assert not bare, bare
+
+
+def test_cpu_target_is_the_plain_python_bit_for_bit():
+    """The compiled CPU copies compute what the Python source computes."""
+    from backends.sph import cpu, equations
+
+    rng = np.random.default_rng(3)
+    for kernel in (WENDLAND, CUBIC):
+        for r in rng.uniform(0.0, 2.2, 50):
+            assert cpu.kernel_w(kernel, r, 1.1) == equations.kernel_w(kernel, r, 1.1)
+            assert cpu.kernel_f(kernel, r, 1.1) == equations.kernel_f(kernel, r, 1.1)
+    q = tuple(rng.uniform(0.5, 2.0, 6))
+    assert cpu.laplacian_solve(q) == equations.laplacian_solve(q)
+    a = (2.0, 0.3, 1.5)
+    assert cpu.moment_inverse(*a, 0.05) == equations.moment_inverse(*a, 0.05)
+    for eps in (1e-4, -3e-3, 0.1):
+        args = (eps, *equations.hydrostatic_coefficients(7.0))
+        assert cpu.hydrostatic_ratio(*args) == equations.hydrostatic_ratio(*args)
+
+
+def test_every_target_has_every_shared_function():
+    from backends.sph import cpu, targets
+
+    names = set(targets.shared_functions())
+    assert {"kernel_w", "moment_inverse", "wall_pressure_eq18", "free_surface_eq19",
+            "interaction_add", "laplacian_solve", "damping_factor"} <= names
+    assert all(hasattr(cpu, n) for n in names)
+    assert cpu.F is float

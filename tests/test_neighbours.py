@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from backends.numba_ref.neighbours import NeighbourTable, brute_force_pairs, make_grid
+from backends.numba_ref.neighbours import NeighbourTable, make_grid
 from harness.problem import Domain
+from tests.helpers import brute_force_pairs
 
 
 def _search(domain, x, z, radius, stride=32):

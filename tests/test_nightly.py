@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import harness.executor as ex
+import harness.runcache as runcache
 import harness.runner as runner
 from harness.cli import main
 from harness.nightly import load_suite, read_history
@@ -89,7 +89,7 @@ def test_a_regression_that_doubles_an_l1_exits_1_and_names_the_metric(
                 norms["l1_speed"] *= 2.0
             return norms
         return wrap
-    monkeypatch.setattr(ex, "final_norms", doubled(runner.final_norms))
+    monkeypatch.setattr(runcache, "final_norms", doubled(runner.final_norms))
     monkeypatch.setattr(runner, "final_norms", doubled(runner.final_norms))
     rc, text, err = nightly(capsys, "--suite", suite, "--out", out, "--no-report")
     assert rc == 1

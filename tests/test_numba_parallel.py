@@ -11,8 +11,8 @@ from backends.numba_ref import compile as flavours
 from backends.numba_ref.solver import Simulation
 from harness.cases import get_case
 from harness.registry import get_backend, list_backends
+from harness.resolve import make_spec
 from harness.runner import run_spec
-from harness.spec import make_spec
 
 TINY_FLUME = {"flume_length": 2.0, "probe_x": 1.0}
 
@@ -67,8 +67,8 @@ def test_sorting_permutes_every_field_and_outputs_in_problem_order(scheme):
     for name in ("x", "z", "u", "w", "rho", "mass", "kind", "moves", "bound", "piston_mask",
                  "index"):
         setattr(sim, name, getattr(sim, name)[perm])
-    if hasattr(sim, "nx_"):
-        sim.nx_, sim.nz_ = sim.nx_[perm], sim.nz_[perm]
+    if hasattr(sim, "normal_x"):
+        sim.normal_x, sim.normal_z = sim.normal_x[perm], sim.normal_z[perm]
     sim.piston_x0 = full_x0[perm][sim.piston_mask]
     sim.sort_by_cell()
     assert sorted(sim.index.tolist()) == list(range(pb.n))

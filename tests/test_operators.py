@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from backends.numba_ref import operators
-from backends.numba_ref.kernels import CUBIC, SUPPORT, WENDLAND
+from backends.sph.ids import CUBIC, SUPPORT, WENDLAND
 from backends.numba_ref.neighbours import NeighbourTable, make_grid
 from harness.problem import Domain
 

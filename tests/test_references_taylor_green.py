@@ -1,4 +1,4 @@
-"""Tests of references.taylor_green against REFERENCES.md and the Navier-Stokes equations.
+"""Tests of references.taylor_green against docs/conventions.md and the Navier-Stokes equations.
 
 Finite-difference tolerances follow from the step: a centred first difference
 of step h errs by at most h^2/6 max|f'''|, the 3-point second difference by
@@ -48,7 +48,7 @@ def test_peak_velocity_is_field_maximum(re100, t):
     assert np.abs(u).max() == pytest.approx(peak, rel=1e-14)
     assert np.abs(v).max() == pytest.approx(peak, rel=1e-14)
     assert np.sqrt(u**2 + v**2).max() == pytest.approx(peak, rel=1e-14)
-    # sign convention of REFERENCES.md: u(0, L/4) = -U e^{bt}, v(L/4, 0) = +U e^{bt}
+    # sign convention of docs/conventions.md: u(0, L/4) = -U e^{bt}, v(L/4, 0) = +U e^{bt}
     assert float(re100.velocity_field(0.0, 0.25, t)[0]) == pytest.approx(-peak, rel=1e-14)
     assert float(re100.velocity_field(0.25, 0.0, t)[1]) == pytest.approx(peak, rel=1e-14)
 

@@ -1,6 +1,6 @@
 """Tests of references.dispersion, references.stokes and references.piston.
 
-Check values come from REFERENCES.md's table for the paper's flume
+Check values come from the table of docs/conventions.md for the paper's flume
 (H = 0.15 m, T = 2 s, d = 0.66 m, g = 9.81). Finite-difference tolerances are
 derived from the step size: a centred difference of step h has truncation error
 h^2/6 |f'''| (first derivative), and round-off of order eps |f| / h.
@@ -183,7 +183,7 @@ def test_stokes_rejects_bad_parameters():
 
 # --------------------------------------------------------------------------- Stokes field
 def _direct_formulas(wave, x, z, t):
-    """REFERENCES.md's formulas written with cosh/sinh as printed (moderate kd only)."""
+    """docs/conventions.md's formulas with cosh/sinh as printed (moderate kd only)."""
     k, om, d, h = wave.k, wave.omega, wave.depth, wave.height
     th = k * x - om * t
     kd = k * d

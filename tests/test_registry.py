@@ -1,7 +1,9 @@
-"""Tests of the backend plugin registry with hand-made entry points.
+"""Tests of the backend plugin registry, and of the case plugins, with hand-made
+entry points.
 
 The entry points point at small Backend subclasses defined here; the real
-numba backend is never imported.
+numba backend is never imported. The case entry points point at a renamed
+Taylor-Green case defined here.
 """
 
 from __future__ import annotations
@@ -13,14 +15,17 @@ from types import SimpleNamespace
 
 import pytest
 
-from harness import registry
-from harness.errors import CapabilityError, HarnessError, UnknownBackendError
+from harness import cases, registry
+from harness.cases.taylor_green import TaylorGreenCase
+from harness.cli import main
+from harness.errors import CapabilityError, HarnessError, SpecError, UnknownBackendError
 from harness.registry import (
     ENTRY_POINT_GROUP,
     Backend,
     BackendInfo,
     Capabilities,
 )
+from harness.resolve import make_spec
 
 G = ENTRY_POINT_GROUP
 MOD = __name__  # "tests.test_registry"
@@ -327,3 +332,71 @@ def test_check_refuses_precision_only_when_given():
 def test_check_refuses_device_when_given():
     with pytest.raises(CapabilityError, match=r"device 'gpu'; supported devices: cpu"):
         GoodBackend().check(Spec(scheme_params={"device": "gpu"}))
+
+
+# --------------------------------------------------------------------------
+# cases are plugins too (entry-point group sph_harness.cases)
+# --------------------------------------------------------------------------
+
+class ToyVortexCase(TaylorGreenCase):
+    """A user's case: the Taylor-Green vortex under another name."""
+
+    name = "toy_vortex"
+
+
+class Nameless(TaylorGreenCase):
+    name = ""
+
+
+def case_ep(name: str, attr: str, module: str = MOD) -> EntryPoint:
+    return EntryPoint(name=name, value=f"{module}:{attr}", group=cases.ENTRY_POINT_GROUP)
+
+
+@pytest.fixture
+def case_plugins(monkeypatch):
+    """Make the case discovery see the given entry points beside the built-ins."""
+    def install(*eps):
+        monkeypatch.setattr(cases, "_entry_points", lambda: tuple(eps))
+        cases.refresh()
+    yield install
+    cases.refresh()
+
+
+def test_a_case_registered_as_an_entry_point_is_found(case_plugins, capsys):
+    case_plugins(case_ep("toy_vortex", "ToyVortexCase"),
+                 # the package's own entry point for a built-in adds nothing, silently
+                 case_ep("taylor_green", "TaylorGreenCase", "harness.cases.taylor_green"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        found = cases.list_cases()
+    assert list(found) == ["taylor_green", "toy_vortex", "wavemaker"]
+    assert isinstance(cases.get_case("toy_vortex"), ToyVortexCase)
+    spec = make_spec("toy_vortex", nx=8, t_end=0.01)
+    assert spec.case == "toy_vortex" and spec.dp == pytest.approx(1 / 8)
+    assert main(["params", "toy_vortex"]) == 0
+    assert "case:toy_vortex" in capsys.readouterr().out
+    with pytest.raises(SpecError) as info:
+        cases.get_case("dam_break")
+    assert str(info.value) == ("unknown case 'dam_break'; known: taylor_green, toy_vortex, "
+                               "wavemaker")
+
+
+def test_a_broken_case_plugin_is_skipped_with_a_warning(case_plugins):
+    case_plugins(case_ep("nothing", "NOT_A_BACKEND"), case_ep("missing", "NoSuchCase"),
+                 case_ep("nameless", "Nameless"),
+                 case_ep("wavemaker", "ToyVortexCase"))  # a second, different wavemaker
+    with pytest.warns(RuntimeWarning) as record:
+        found = cases.list_cases()
+    messages = " | ".join(str(w.message) for w in record)
+    assert "'nothing'" in messages and "not a harness.cases.Case" in messages
+    assert "'missing'" in messages and "failed to load" in messages
+    assert "'wavemaker' is provided by both" in messages
+    assert list(found) == ["nameless", "taylor_green", "wavemaker"]
+    assert found["nameless"].name == "nameless"  # a class without a name takes the entry's
+    assert type(found["wavemaker"]).__name__ == "WavemakerCase"  # the built-in wins
+
+
+def test_installed_metadata_declares_the_built_in_cases():
+    cases.refresh()
+    names = {e.name for e in cases._entry_points()}
+    assert {"taylor_green", "wavemaker"} <= names

@@ -357,7 +357,7 @@ def test_wavemaker_snapshot_and_probes(tmp_path):
 
 def test_a_diverged_run_is_shown_in_the_state_it_diverged_in(tmp_path):
     from harness.runner import run_spec
-    from harness.spec import make_spec
+    from harness.resolve import make_spec
 
     # Courant number 1 at Mach 0.1: blows up within a few hundred steps (test_scheme.py)
     spec = make_spec("taylor_green", "standard", nx=16, t_end=0.01, n_snapshots=5,

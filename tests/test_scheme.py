@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -12,9 +11,9 @@ import xarray as xr
 from backends.numba_ref.solver import Simulation
 from harness.cases import get_case
 from harness.cases.taylor_green import exact
-from harness.errors import HarnessError
+from harness.errors import SpecError
+from harness.resolve import make_spec
 from harness.runner import run_spec
-from harness.spec import make_spec
 
 CASE = get_case("taylor_green")
 
@@ -232,25 +231,28 @@ def test_the_same_run_at_a_stable_courant_number_is_ok():
     assert res.status == "ok", res.reason
 
 
-def test_initial_state_outside_the_eos_range_is_refused_or_kept_finite(tmp_path):
+def test_initial_state_outside_the_eos_range_is_refused_before_any_work(tmp_path):
+    # the exact initial pressure reaches -rho0 U^2 / 2, below the equation of state's
+    # floor -B = -rho0 c0^2 / gamma when U / c0 >= sqrt(2 / gamma): no density exists
     spec = make_spec("taylor_green", "standard", nx=16, t_end=0.5,
                      overrides={"velocity": 100.0, "c0": 1.0, "cfl": 0.99})
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        try:
-            res = run_spec(spec, out_dir=tmp_path)
-        except HarnessError:
-            return  # refusing the spec with a one-line error is a correct answer
-    assert res.status in ("diverged", "failed")
-    with xr.open_dataset(res.path) as ds:
-        for name in ("p", "rho"):
-            assert np.isfinite(ds[name].values).all(), name
+    with pytest.raises(SpecError, match=r"c0 = 1 m/s is too small for velocity = 100 m/s.*"
+                                        r"U/c0 < sqrt\(2/gamma\) = 0\.535"):
+        run_spec(spec, out_dir=tmp_path)
+    assert list(tmp_path.iterdir()) == []  # refused with a clear error: no file, no run
+    # the bound is the one stated: just inside it the same spec builds
+    gamma = spec.scheme_params["gamma"]
+    inside = make_spec("taylor_green", "standard", nx=16, t_end=0.5,
+                       overrides={"velocity": 100.0, "c0": 100.0 / math.sqrt(2.0 / gamma) * 1.01})
+    pb = CASE.build(inside)
+    assert np.isfinite(pb.rho).all() and pb.rho.min() > 0.0
 
 
 def test_fourtakas_hydrostatic_series_matches_the_power():
     """The series used for (1 + eps)^(1/gamma) - 1 in the interaction loop agrees with
     the power to round-off over the range it is used for, and the power is used beyond."""
-    from backends.numba_ref.forces import SERIES_EPS, hydrostatic_ratio
+    from backends.sph.cpu import hydrostatic_ratio
+    from backends.sph.ids import SERIES_EPS
 
     for gamma in (7.0, 1.0, 3.0):
         a = 1.0 / gamma

@@ -12,10 +12,11 @@ import sys
 
 import pytest
 
-from harness.cases import CASES, get_case
+from harness.cases import get_case, list_cases
 from harness.errors import HarnessError, SpecError
+from harness.resolve import make_spec
 from harness.schemes import SCHEMES
-from harness.spec import RunSpec, make_spec
+from harness.spec import RunSpec
 from harness.variants import variants
 
 CASE = get_case("taylor_green")
@@ -173,7 +174,7 @@ def test_probe_interval_and_seed():
 
 def test_unknown_case_and_scheme():
     msg = _error(case="dam_break")
-    assert "'dam_break'" in msg and ", ".join(CASES) in msg
+    assert "'dam_break'" in msg and ", ".join(list_cases()) in msg
     msg = _error(scheme="fancy")
     assert "'fancy'" in msg and "standard" in msg and "corrected" in msg
 
@@ -309,7 +310,7 @@ def test_hash_independent_of_dict_insertion_order():
 def test_hash_is_the_same_in_another_process():
     # a fresh interpreter with a different string-hash seed: no set/dict-order leaks
     spec = _spec(overrides={"perturbation": 0.1}, seed=4)
-    code = ("from harness.spec import make_spec;"
+    code = ("from harness.resolve import make_spec;"
             "print(make_spec('taylor_green', 'standard', nx=16, t_end=0.1, seed=4,"
             " overrides={'perturbation': 0.1}).content_hash())")
     env = dict(os.environ, PYTHONHASHSEED="12345")

@@ -583,7 +583,7 @@ def test_provenance_outside_git_repo(tmp_path, monkeypatch):
     assert prov.git_dirty is False
     assert prov.harness_version
     assert prov.host and prov.platform and prov.python and prov.cpu_model
-    assert prov.n_cpus >= 0
+    assert prov.n_cpus == (os.cpu_count() or 0)  # what the process sees, 0 when unknown
     versions = prov.package_versions
     assert set(versions) == {"numpy", "numba", "xarray", "netCDF4", "scipy", "pandas"}
     assert versions["numpy"] == np.__version__
@@ -592,6 +592,15 @@ def test_provenance_outside_git_repo(tmp_path, monkeypatch):
     _assert_netcdf_safe(attrs)
     assert attrs["git_dirty"] == 0
     assert attrs["version_numpy"] == np.__version__
+
+
+@pytest.mark.parametrize("seen, recorded", [(7, 7), (None, 0)])
+def test_provenance_records_the_cpu_count_the_process_sees(monkeypatch, seen, recorded):
+    # os.cpu_count() is what the harness records; None (unknown) is stored as 0
+    monkeypatch.setattr(os, "cpu_count", lambda: seen)
+    prov = provenance.collect()
+    assert prov.n_cpus == recorded
+    assert prov.as_attrs()["n_cpus"] == recorded
 
 
 def test_provenance_without_git_program(tmp_path, monkeypatch):

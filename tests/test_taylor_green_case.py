@@ -7,11 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from backends.numba_ref.eos import density_from_pressure, pressure
+from backends.numba_ref.eos import pressure
 from harness.cases import get_case
 from harness.problem import FLUID
-from harness.spec import make_spec
+from harness.resolve import make_spec
 from references.taylor_green import TaylorGreen
+from tests.helpers import density_from_pressure
 
 CASE = get_case("taylor_green")
 
@@ -41,7 +42,7 @@ def test_particles_sit_on_the_cell_centred_lattice(nx, length):
     d = pb.domain
     assert (d.xmin, d.xmax, d.zmin, d.zmax) == (0.0, length, 0.0, length)
     assert d.periodic_x and d.periodic_z
-    # h = coefh sqrt(2) dp (REFERENCES.md)
+    # h = coefh sqrt(2) dp (docs/conventions.md)
     assert pb.h == pytest.approx(spec.scheme_params["coefh"] * math.sqrt(2.0) * dp, rel=1e-15)
 
 

@@ -15,13 +15,13 @@ import pytest
 import xarray as xr
 
 from backends.numba_ref import boundaries, probes
-from backends.numba_ref.kernels import WENDLAND
 from backends.numba_ref.solver import Simulation
+from backends.sph.ids import WENDLAND, WP_EQ18, WP_EXTRAPOLATED, WP_NO_FLUID
 from harness.cases import get_case
 from harness.errors import SpecError
-from harness.problem import FLUID, PISTON, WALL, DampingZone
+from harness.problem import FLUID, PISTON, WALL
+from harness.resolve import make_spec
 from harness.runner import run_spec
-from harness.spec import make_spec
 from references import paddle_position, paddle_velocity, ramp, wavenumber
 
 CASE = get_case("wavemaker")
@@ -140,7 +140,7 @@ def test_piston_starts_at_rest_and_follows_madsen_after_the_ramp():
             float(paddle_position(t, 0.15, 2.0, D, 2, 0.0, t_ramp)), abs=1e-15)
         assert motion.velocity(t) == pytest.approx(
             float(paddle_velocity(t, 0.15, 2.0, D, 2, 0.0, t_ramp)), abs=1e-14)
-    # after the ramp: Madsen's law itself, with REFERENCES.md's check values
+    # after the ramp: Madsen's law itself, with the check values of docs/conventions.md
     k = wavenumber(2.0, D)
     omega = math.pi
     s0, a2 = 0.165832, 1.6419e-3
@@ -162,6 +162,13 @@ def test_piston_starts_at_rest_and_follows_madsen_after_the_ramp():
     assert still.state(3.7) == (0.0, 0.0, 0.0)
 
 
+def _damping_factor(zone, x, dt):
+    """The velocity multiplier max(0, 1 - dt lam s^2), s = clamp((x - x0)/(x1 - x0), 0, 1),
+    of the zone at positions x, written out from the case's documented form."""
+    s = np.clip((np.asarray(x, float) - zone.x0) / (zone.x1 - zone.x0), 0.0, 1.0)
+    return np.maximum(0.0, 1.0 - dt * zone.lam * s * s)
+
+
 def test_damping_factor_is_the_dualsphysics_form():
     spec = make_spec("wavemaker")
     zone = CASE.build(spec).damping
@@ -171,8 +178,9 @@ def test_damping_factor_is_the_dualsphysics_form():
     x = np.array([0.0, zone.x0 - 1e-9, zone.x0, 0.5 * (zone.x0 + zone.x1), zone.x1, zone.x1 + 1])
     s = np.clip((x - zone.x0) / (zone.x1 - zone.x0), 0, 1)
     expect = 1.0 - dt * zone.lam * s * s  # numerator x - x0: strongest at the far wall
-    np.testing.assert_allclose(zone.factor(x, dt), expect, rtol=0, atol=1e-15)
-    assert zone.factor(zone.x0, dt) == 1.0 and zone.factor(zone.x1, dt) == 1.0 - dt * 10.0
+    np.testing.assert_allclose(_damping_factor(zone, x, dt), expect, rtol=0, atol=1e-15)
+    assert _damping_factor(zone, zone.x0, dt) == 1.0
+    assert _damping_factor(zone, zone.x1, dt) == 1.0 - dt * 10.0
     # the compiled update damps fluid only, never flips a velocity's sign
     kind = np.array([FLUID] * 6 + [PISTON], np.int8)
     xx = np.append(x, zone.x1)
@@ -238,8 +246,8 @@ def test_wall_pressure_eq18_extrapolates_the_hydrostatic_field():
     exceeds rho0 by up to 2.5e-3 at the bed, so the extrapolation over at most 2 dz is
     off by up to 2.5e-3 * rho0 g * 2 dz: tolerance 5e-3 rho0 g dz (measured 2.4e-3)."""
     pb, sim = _evaluated(_spec("corrected", dp=0.05))
-    wet = (sim.kind != FLUID) & (sim.wall_mode == boundaries.WP_EQ18)
-    extra = (sim.kind != FLUID) & (sim.wall_mode == boundaries.WP_EXTRAPOLATED)
+    wet = (sim.kind != FLUID) & (sim.wall_mode == WP_EQ18)
+    extra = (sim.kind != FLUID) & (sim.wall_mode == WP_EXTRAPOLATED)
     # eq. (18) on the first layer of bed, piston and wall; the kernel-weighted fallback
     # in the corners and deeper layers, where the one-sided moment matrix degenerates
     assert wet.sum() >= 50 and extra.sum() > 0
@@ -249,7 +257,7 @@ def test_wall_pressure_eq18_extrapolates_the_hydrostatic_field():
     np.testing.assert_allclose(sim.ev.p[extra], p_h[extra], atol=5e-3 * RHO0 * G * dz)
     # the first bed layer below the fluid uses eq. (18) itself, not the fallback
     first = (sim.kind == WALL) & (_rows(pb) == -1) & (sim.x > 0.2) & (sim.x < 1.8)
-    assert np.all(sim.wall_mode[first] == boundaries.WP_EQ18)
+    assert np.all(sim.wall_mode[first] == WP_EQ18)
 
 
 def test_wall_pressure_eq18_is_exact_for_a_linear_field_with_piston_acceleration():
@@ -264,9 +272,9 @@ def test_wall_pressure_eq18_is_exact_for_a_linear_field_with_piston_acceleration
     p[sim.kind != FLUID] = -1.0  # must be overwritten
     mode = np.zeros(pb.n, np.int8)
     boundaries.wall_pressure(tab.nbr, tab.dx, tab.dz, tab.count, sim.wk, sim.fk, pb.mass, rho,
-                             sim.kind, sim.include, sim.nx_, sim.nz_, 0.0, -G, a_piston,
+                             sim.kind, sim.include, sim.normal_x, sim.normal_z, 0.0, -G, a_piston,
                              sim.h, RHO0, 0.05, 0.05, p, mode)
-    piston = (sim.kind == PISTON) & (mode == boundaries.WP_EQ18)
+    piston = (sim.kind == PISTON) & (mode == WP_EQ18)
     assert piston.sum() >= 10
     np.testing.assert_allclose(p[piston], p_exact[piston], rtol=1e-11)
     # fixed walls do not feel the piston's acceleration: their value is that of a
@@ -275,9 +283,9 @@ def test_wall_pressure_eq18_is_exact_for_a_linear_field_with_piston_acceleration
     p2 = RHO0 * (-G * sim.z) + 5000.0
     exact2 = p2.copy()
     boundaries.wall_pressure(tab.nbr, tab.dx, tab.dz, tab.count, sim.wk, sim.fk, pb.mass, rho,
-                             sim.kind, sim.include, sim.nx_, sim.nz_, 0.0, -G, 0.0,
+                             sim.kind, sim.include, sim.normal_x, sim.normal_z, 0.0, -G, 0.0,
                              sim.h, RHO0, 0.05, 0.05, p2, mode)
-    wet = (sim.kind != FLUID) & (mode != boundaries.WP_NO_FLUID) & (mode != 0)
+    wet = (sim.kind != FLUID) & (mode != WP_NO_FLUID) & (mode != 0)
     np.testing.assert_allclose(p2[wet], exact2[wet], rtol=1e-10)
 
 

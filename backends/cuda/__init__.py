@@ -11,8 +11,8 @@ agree with the reference to round-off (bit for bit under the simulator).
 
 Modules: :mod:`.cells` (cell lists, neighbour table), :mod:`.physics` (eq. (4),
 (7)-(11), (16)-(17)), :mod:`.walls` (Table 2 steps 5-6, eqs. (18)-(21)),
-:mod:`.integrate` (symplectic step, reductions), :mod:`.sampling` (probes, on the
-host), :mod:`.solver` (state and step), :mod:`.loop` (the time loop), :mod:`.device`.
+:mod:`.integrate` (symplectic step, reductions), :mod:`.solver` (state and step),
+:mod:`.device`; the time loop, probes and checkpoints are :mod:`backends.driver`'s.
 
 Precision: ``scheme_params["precision"]`` when the spec has that key, else the
 backend's own ``precision`` (constructor argument, default from the environment
@@ -30,7 +30,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 import xarray as xr
 
-from harness.errors import CapabilityError
+from backends.sph.capabilities import refuse_standard_shifting
 from harness.registry import Backend, Capabilities
 
 from .device import simulator_requested, status
@@ -46,6 +46,7 @@ PRECISIONS = ("float32", "float64")
 class CudaBackend(Backend):
     name = "cuda"
     version = _VERSION
+    resumable = True  # checkpoints and resume: backends.driver.TimeLoop
     description = ("numba-cuda device kernels, one thread per particle, cell lists sorted on "
                    "the device; float32 or float64; Taylor-Green and the wavemaker")
     capabilities = Capabilities(
@@ -70,13 +71,7 @@ class CudaBackend(Backend):
 
     def check(self, spec) -> None:
         super().check(spec)
-        if (spec.case == "wavemaker" and spec.scheme == "standard"
-                and spec.scheme_params.get("shifting", 0.0) != 0.0):
-            # as the reference: the standard scheme has no free-surface detection
-            raise CapabilityError(
-                f"backend '{self.name}' does not shift particles near a free surface with the "
-                "standard scheme (it has no free-surface detection; the corrected scheme's "
-                "eq. (19) provides one): set shifting=0 or use --scheme corrected")
+        refuse_standard_shifting(self.name, spec)
 
     def precision_of(self, spec) -> str:
         params = getattr(spec, "scheme_params", None) or {}

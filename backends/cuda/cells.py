@@ -66,6 +66,16 @@ def build(F, scan_threads: int):
             dz = minimum_image(dz, lz)
         return dx, dz
 
+    @cuda.jit(device=True, inline=True)
+    def cell_on_axis(j, n, periodic):
+        """Neighbour cell j of an axis of n cells: wrapped where periodic, -1 off the edge
+        of a non-periodic axis."""
+        if periodic:
+            return (j + n) % n
+        if j < 0 or j >= n:
+            return -1
+        return j
+
     @cuda.jit
     def zero_cells(counts, fill):
         c = cuda.grid(1)
@@ -151,16 +161,12 @@ def build(F, scan_threads: int):
         zi = z[i]
         k = 0
         for ddx in range(-1, 2):
-            jx = ix + ddx
-            if px:
-                jx = (jx + ncx) % ncx
-            elif jx < 0 or jx >= ncx:
+            jx = cell_on_axis(ix + ddx, ncx, px)
+            if jx < 0:
                 continue
             for ddz in range(-1, 2):
-                jz = iz + ddz
-                if pz:
-                    jz = (jz + ncz) % ncz
-                elif jz < 0 or jz >= ncz:
+                jz = cell_on_axis(iz + ddz, ncz, pz)
+                if jz < 0:
                     continue
                 c = jx * ncz + jz
                 for s in range(start[c], start[c + 1]):

@@ -6,8 +6,9 @@
 * :func:`corrector` -- v^{n+1}, r^{n+1}, rho^{n+1} = rho^n (2 - eps)/(2 + eps)
   (``integrator.corrector``), then Fickian shifting dr = A h |v| dt grad C with the
   optional velocity carry v += (dr . grad) v (``integrator.shift``), then the
-  boundary state at t + dt, the damping zone (:func:`.walls.damp_factor`, fluid only)
-  and the wrap: the reference's order, each a pointwise update of particle i;
+  boundary state at t + dt, the damping zone (fluid only) and the wrap: the
+  reference's order and equations (:mod:`backends.sph`), a pointwise update of
+  particle i;
 * :func:`reduce_step` -- max_i |a_i|^2 and max_i mu_i for the variable time step;
 * :func:`reduce_check` -- max_i |rho_i / rho0 - 1|, flags[0] = 1 for any non-finite
   position, velocity or density and flags[2] = the lowest index of a particle outside
@@ -25,11 +26,15 @@ import math
 import numba
 from numba import cuda
 
+from backends.sph.ids import FLUID
+from backends.sph.targets import device_functions
 
-def build(F, threads: int, prescribe, damp_factor):
+
+def build(F, threads: int, prescribe):
     """Compile (lazily) the integration and reduction kernels for float type ``F``;
-    ``prescribe`` and ``damp_factor`` are the device functions of :mod:`.walls`."""
-    ZERO, HALF, ONE, TWO = F(0.0), F(0.5), F(1.0), F(2.0)
+    ``prescribe`` is the device function of :mod:`.walls`."""
+    eq = device_functions(F)
+    ZERO, HALF, ONE = F(0.0), F(0.5), F(1.0)
     NBF = numba.float32 if F(0).itemsize == 4 else numba.float64
 
     @cuda.jit(device=True, inline=True)
@@ -43,12 +48,12 @@ def build(F, threads: int, prescribe, damp_factor):
         if i >= x0.size:
             return
         half = HALF * dt
-        rn = rho0_[i] + half * drho[i]
+        rn = eq.half_step(rho0_[i], drho[i], half)
         if moves[i] != 0:
-            un = u0[i] + half * ax[i]
-            wn = w0[i] + half * az[i]
-            xn = x0[i] + half * u0[i]
-            zn = z0[i] + half * w0[i]
+            un = eq.half_step(u0[i], ax[i], half)
+            wn = eq.half_step(w0[i], az[i], half)
+            xn = eq.half_step(x0[i], u0[i], half)
+            zn = eq.half_step(z0[i], w0[i], half)
         else:
             un = u0[i]
             wn = w0[i]
@@ -70,8 +75,7 @@ def build(F, threads: int, prescribe, damp_factor):
         i = cuda.grid(1)
         if i >= x0.size:
             return
-        eps = -drho[i] / rho_half[i] * dt
-        rn = rho_n[i] * (TWO - eps) / (TWO + eps)
+        rn = eq.corrector_density(rho_n[i], drho[i], rho_half[i], dt)
         un = u0[i]
         wn = w0[i]
         xn = x0[i]
@@ -79,13 +83,10 @@ def build(F, threads: int, prescribe, damp_factor):
         if moves[i] != 0:
             un = u0[i] + dt * ax[i]
             wn = w0[i] + dt * az[i]
-            xn = x0[i] + dt * HALF * (u0[i] + un)
-            zn = z0[i] + dt * HALF * (w0[i] + wn)
+            xn = eq.corrector_position(x0[i], u0[i], un, dt)
+            zn = eq.corrector_position(z0[i], w0[i], wn, dt)
             if coef != ZERO:
-                speed = math.sqrt(un * un + wn * wn)
-                s = coef * h * speed * dt
-                ddx = s * sg[0, i]
-                ddz = s * sg[1, i]
+                ddx, ddz = eq.shift_displacement(coef, h, un, wn, dt, sg[0, i], sg[1, i])
                 xn += ddx
                 zn += ddz
                 if carry:
@@ -93,8 +94,8 @@ def build(F, threads: int, prescribe, damp_factor):
                     wn += ddx * grad[2, i] + ddz * grad[3, i]
         k_i = kind[i]
         xn, un, rn = prescribe(k_i, xn, un, rn, px0[i], xp, up, piston, floor, rho_ref)
-        if damp and k_i == 0:
-            f = damp_factor(dt, xn, dx0, dspan, lam)
+        if damp and k_i == FLUID:
+            f = eq.damping_factor(dt, xn, dx0, dspan, lam)
             un *= f
             wn *= f
         x[i] = wrap(xn, xlo, lx) if px else xn

@@ -1,4 +1,4 @@
-"""Host side of the CUDA backend: device state, the symplectic step, the time loop.
+"""Host side of the CUDA backend: device state and the symplectic step.
 
 The same step as the reference (``backends/numba_ref/solver.py``), on device
 arrays of one float type (float32 or float64):
@@ -18,15 +18,16 @@ gravity, dynamic boundary particles (standard scheme), the piston (the host
 evaluates ``problem.piston.state(t)`` at each stage time, the integration kernels
 write its particles), eq. (18) and eq. (19) (corrected scheme), the damping zone
 after each corrector, probes at multiples of ``problem.probe_interval`` (the step
-is clamped to hit them; sampled on the host, :mod:`.sampling`) and a particle
+is clamped to hit them; sampled on the host by the reference's code) and a particle
 leaving the domain box (a device reduction flags the lowest index, the host names
 it).
 
 The host reads back a few numbers per step (the time-step maxima unless
 ``dt_fixed`` is set, the checks, the neighbour overflow, the boundary statistics):
 a step whose table overflowed is repeated from state n with a larger table.
-Snapshots and probe samples copy the state to the host (:mod:`.loop`). Phase times
-come from CUDA events (host clocks under the simulator).
+Snapshots, probe samples and checkpoints copy the state to the host; the time loop
+is :class:`backends.driver.TimeLoop`, as for the reference. Phase times come from
+CUDA events (host clocks under the simulator).
 """
 
 from __future__ import annotations
@@ -36,19 +37,15 @@ import math
 import numpy as np
 import xarray as xr
 
-from backends.numba_ref.kernels import kernel_w as host_kernel_w
-from backends.numba_ref.solver import WALL_DEN_MIN
+from backends import driver
+from backends.driver import Diverged, TimeLoop
+from backends.sph import equations, ids
+from backends.sph.ids import WALL_DEN_MIN
 from harness.problem import FLUID, KIND_NAMES, PISTON, Problem
 
 from . import cells, integrate, physics, walls
 from .device import cuda_module, events, launch_sizes
-from .loop import Diverged, TimeLoop
 
-KERNEL_IDS = {"wendland": physics.WENDLAND, "cubic": physics.CUBIC}
-VISC_IDS = {"none": physics.VISC_NONE, "artificial": physics.VISC_ARTIFICIAL,
-            "laminar": physics.VISC_LAMINAR, "laminar+artificial": physics.VISC_BOTH}
-DDT_IDS = {"none": physics.DDT_NONE, "molteni": physics.DDT_MOLTENI,
-           "fourtakas": physics.DDT_FOURTAKAS}
 DTYPES = {"float32": np.float32, "float64": np.float64}
 PHASES = ("neighbours", "renormalisation", "forces", "integration")
 _KERNELS: dict = {}
@@ -56,7 +53,7 @@ _KERNELS: dict = {}
 
 def unsupported(problem: Problem) -> str:
     """Why this backend cannot run ``problem`` ("" when it can)."""
-    if not np.isin(problem.kind, (FLUID, walls.WALL_KIND, PISTON)).all():
+    if not np.isin(problem.kind, ids.KINDS).all():
         return "only fluid, wall and piston particles (harness.problem kinds)"
     if (problem.spec.scheme == "corrected" and np.any(problem.kind != FLUID)
             and problem.normal is None):
@@ -71,8 +68,8 @@ def kernels(F, threads: int, scan_threads: int) -> dict:
     if key not in _KERNELS:
         ks = cells.build(F, scan_threads)
         ks.update(physics.build(F, ks["separation"]))
-        ks.update(walls.build(F, threads, ks["separation"], ks["kernel_w"], ks["kernel_f"]))
-        ks.update(integrate.build(F, threads, ks["prescribe"], ks["damp_factor"]))
+        ks.update(walls.build(F, threads, ks["separation"]))
+        ks.update(integrate.build(F, threads, ks["prescribe"]))
         _KERNELS[key] = ks
     return _KERNELS[key]
 
@@ -91,7 +88,12 @@ class State:
 
 
 class CudaSimulation(TimeLoop):
-    """Device state and one symplectic step; the time loop is :class:`.loop.TimeLoop`."""
+    """Device state and one symplectic step; the time loop (snapshots, probes,
+    checkpoints) is :class:`backends.driver.TimeLoop`."""
+
+    #: carried by a checkpoint: the neighbour table's regrowths and its size, so that a
+    #: resumed run does not grow it again
+    counters = ("retries", "table_stride")
 
     def __init__(self, problem: Problem, precision: str = "float64", progress=None):
         why = unsupported(problem)
@@ -102,27 +104,17 @@ class CudaSimulation(TimeLoop):
         self.F = F = DTYPES[precision]
         self.threads, self.scan_threads = launch_sizes(cuda)
         self.k = kernels(F, self.threads, self.scan_threads)
-        sp = problem.spec.scheme_params
-        self.sp = sp
-        self.corrected = problem.spec.scheme == "corrected"
-        self.kernel = KERNEL_IDS[sp["kernel"]]
-        self.h = problem.h
-        self.radius = 2.0 * self.h
-        self.c0 = problem.c0
-        self.gamma = float(sp["gamma"])
-        self.visc = VISC_IDS[sp["viscosity"]]
-        self.ddt = DDT_IDS[sp["ddt"]]
-        self.laminar = self.visc in (physics.VISC_LAMINAR, physics.VISC_BOTH)
-        self.lap_form = 1 if sp["laminar_form"] == "consistent" else 0
-        self.need_lap = self.laminar and self.lap_form == 1
+        # sp, corrected, kernel, h, radius, c0, gamma, visc, ddt, laminar (ids.LAMINAR_*)
+        vars(self).update(ids.scheme_settings(problem))
+        sp = self.sp
+        self.need_lap = self.laminar == ids.LAMINAR_CONSISTENT
         self.need_grad = self.need_lap or bool(sp["shift_velocity"])
         self.need_b = self.corrected or self.need_grad
         self.min_det = sp["min_det"] if self.corrected else sp.get("min_det", 0.05)
-        self.b_eos = self.c0 * self.c0 * problem.rho0 / self.gamma
-        self.binomial = physics.binomial(self.gamma)
-        self.hydrostatic = (self.ddt == physics.DDT_FOURTAKAS
-                            and (problem.gravity[0] != 0.0 or problem.gravity[1] != 0.0))
-        self.self_w = float(host_kernel_w(self.kernel, 0.0, self.h))
+        self.b_eos = equations.tait_coefficient(self.c0, problem.rho0, self.gamma)
+        self.series = equations.hydrostatic_coefficients(self.gamma)
+        self.diffusion = ids.diffusion_form(self.ddt, *problem.gravity)
+        self.self_w = float(equations.kernel_w(self.kernel, 0.0, self.h))
         # -- boundaries, piston, free surface (all off for a periodic all-fluid problem)
         kind = problem.kind.astype(np.int8)
         self.bound = kind != FLUID
@@ -143,8 +135,6 @@ class CudaSimulation(TimeLoop):
         self.floor = self.has_bound and not self.wall_eq18
         self.stats = {"wall_eq18": 0, "wall_extrapolated": 0, "free_surface": 0,
                       "evaluations": 0}
-        self.probe_on = (problem.probe_interval > 0.0
-                         and (problem.probes.size > 0 or problem.eta_probes.size > 0))
         d = problem.domain
         self.box_x = self.has_bound and not d.periodic_x
         self.box_z = self.has_bound and not d.periodic_z
@@ -236,11 +226,11 @@ class CudaSimulation(TimeLoop):
         k["interact"][bp, th](st.x, st.z, st.u, st.w, st.rho, self.p, self.vol, self.mass,
                               self.kind, self.moves, self.include, self.corr, *geo,
                               self.kernel, h, F(self.c0), F(pb.rho0), F(self.b_eos),
-                              F(sp["alpha"]), F(pb.nu), self.visc, self.ddt,
-                              F(sp["ddt_coefficient"]), self.hydrostatic,
-                              *(F(c) for c in self.binomial), gx, gz, self.wall_eq18,
-                              self.bmat, self.lap_form, self.lap, self.grad, self.ax, self.az,
-                              self.drho, self.mu)
+                              F(sp["alpha"]), F(pb.nu), F(sp["ddt_coefficient"]),
+                              ids.has_artificial(self.visc), self.laminar, self.diffusion,
+                              *(F(c) for c in self.series), gx, gz, self.wall_eq18,
+                              self.bmat, self.lap, self.grad, self.ax, self.az, self.drho,
+                              self.mu)
         if self.wall_eq18 or self.detect_fs:
             k["count_modes"][self.reduce_blocks(), th](self.mode, self.fs, self.flags)
         self.ev[e0 + 3].record()
@@ -250,12 +240,8 @@ class CudaSimulation(TimeLoop):
         self.k["reduce_step"][self.reduce_blocks(), self.threads](self.ax, self.az, self.mu,
                                                                  self.out)
         a2, mu_max, _ = (float(v) for v in self.out.copy_to_host())
-        a_max = math.sqrt(a2)
-        dt_force = math.sqrt(self.h / a_max) if a_max > 0.0 else math.inf
-        dt = self.sp["cfl"] * min(dt_force, self.h / (self.c0 + mu_max))
-        if self.laminar and self.pb.nu > 0.0:
-            dt = min(dt, 0.125 * self.h * self.h / self.pb.nu)
-        return dt
+        return equations.time_step(self.sp["cfl"], self.h, self.c0, math.sqrt(a2), mu_max,
+                                   self.pb.nu, ids.has_laminar(self.visc))
 
     def boundary_args(self, t: float) -> tuple:
         """Arguments of :func:`.walls.prescribe` at time t: piston x0, X(t), X'(t), ..."""
@@ -269,8 +255,8 @@ class CudaSimulation(TimeLoop):
         k, F, g, sp, t = self.k, self.F, self.grid, self.sp, self.t
         bp, th = self.blocks(self.n), self.threads
         wrap = (F(g.x0), F(g.z0), F(g.lx), F(g.lz), g.px, g.pz)
-        dz_ = self.pb.damping
-        damp = ((True, F(dz_.x0), F(dz_.x1 - dz_.x0), F(dz_.lam)) if dz_ is not None
+        zone = self.pb.damping
+        damp = ((True, F(zone.x0), F(zone.x1 - zone.x0), F(zone.lam)) if zone is not None
                 else (False, F(0.0), F(1.0), F(0.0)))
         while True:
             k["reset"][1, th](self.out, self.flags, self.n)
@@ -343,6 +329,51 @@ class CudaSimulation(TimeLoop):
         if dev > self.sp["max_density_ratio"]:
             raise Diverged(t, f"density deviates by {dev:.3g} of rho0 "
                               f"(limit max_density_ratio={self.sp['max_density_ratio']:g})")
+
+    # -- what the time loop (backends.driver.TimeLoop) asks of the solver -----
+    def host_fields(self) -> dict[str, np.ndarray]:
+        """x, z, u, w, rho copied to the host as float64 (the problem's order)."""
+        return {n: a.copy_to_host().astype(np.float64)
+                for n, a in zip(self.s.names, self.s.fields())}
+
+    def load_fields(self, fields: dict[str, np.ndarray]) -> None:
+        for n, a in zip(self.s.names, self.s.fields()):
+            a.copy_to_device(np.ascontiguousarray(fields[n], self.F))
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        F = self.F
+        self.k["eos_volume"][self.blocks(self.n), self.threads](
+            self.s.rho, self.mass, F(self.pb.rho0), F(self.b_eos), F(self.gamma),
+            F(self.sp["background_pressure"]), self.p_snap, self.vol)
+        out = self.host_fields()
+        out["p"] = self.p_snap.copy_to_host().astype(np.float64)
+        if self.wall_eq18:  # boundary pressure of the last force evaluation, eq. (18)
+            out["p"][self.bound] = self.p.copy_to_host()[self.bound]
+        return out
+
+    def sample_probes(self):
+        """The reference's probe sampling on a float64 host copy of the state."""
+        st = self.host_fields()
+        return driver.sample_probes(self.pb, self.kernel, self.h, st["x"], st["z"], st["u"],
+                                    st["w"], st["rho"], self.pb.mass, self.pb.kind)
+
+    @property
+    def table_stride(self) -> int:
+        return self.nb.stride
+
+    @table_stride.setter
+    def table_stride(self, stride: int) -> None:
+        if stride > self.nb.stride:
+            self.nb.alloc(stride)
+
+    def phase_times(self) -> dict[str, float]:
+        return dict(self.times)
+
+    def load_phase_times(self, d: dict[str, float]) -> None:
+        self.times = dict(d)
+
+    def extra_attrs(self) -> dict:
+        return {"precision": self.precision, "neighbour_table_regrowths": self.retries}
 
 
 def simulate(problem: Problem, precision: str = "float64", progress=None) -> xr.Dataset:

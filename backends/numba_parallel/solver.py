@@ -37,8 +37,12 @@ from backends.numba_ref.solver import Simulation
 #: nothing (the neighbour table's kernel values, rebuilt at every evaluation)
 _NOT_PERMUTED = frozenset({"wk", "fk"})
 
+
 class SortedSimulation(Simulation):
     """Simulation on the parallel kernels, re-sorted by cell every ``sort_every`` steps."""
+
+    #: the sort count, carried by a checkpoint
+    counters = ("sorts",)
 
     def __init__(self, problem, progress=None, sort_every: int = 10, dtype=np.float64):
         super().__init__(problem, progress, kernels=parallel_kernels(), dtype=dtype)

@@ -11,7 +11,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 import xarray as xr
 
-from harness.errors import CapabilityError
+from backends.sph.capabilities import refuse_standard_shifting
 from harness.registry import Backend, Capabilities
 
 try:
@@ -35,12 +35,7 @@ class NumbaBackend(Backend):
 
     def check(self, spec) -> None:
         super().check(spec)
-        if (spec.case == "wavemaker" and spec.scheme == "standard"
-                and spec.scheme_params.get("shifting", 0.0) != 0.0):
-            raise CapabilityError(
-                f"backend '{self.name}' does not shift particles near a free surface with the "
-                "standard scheme (it has no free-surface detection; the corrected scheme's "
-                "eq. (19) provides one): set shifting=0 or use --scheme corrected")
+        refuse_standard_shifting(self.name, spec)
 
     def run(self, problem) -> xr.Dataset:
         from .solver import simulate

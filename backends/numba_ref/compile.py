@@ -3,11 +3,11 @@
 Each hot function of this package is written once, with its outer loop over
 particles as ``numba.prange`` and no write to another particle's entry (gather
 only), so its iterations are independent. :func:`hot` compiles it for the
-reference, ``njit(cache=True)``: without ``parallel=True`` numba treats ``prange``
-exactly as ``range``, so the reference stays one thread, readable and bit-for-bit
+reference, ``njit`` with the on-disk cache (:func:`cached`): without ``parallel=True``
+numba treats ``prange`` exactly as ``range``, so the reference stays one thread, readable and bit-for-bit
 what a ``range`` loop gives. It also records the source, so that
 :func:`parallel_kernels` can compile the very same function with
-``njit(cache=True, parallel=True)`` for the multi-threaded backend
+``parallel=True`` for the multi-threaded backend
 (``backends.numba_parallel``): the equations exist once.
 
 Rules the hot functions keep so that both flavours agree: no scalar carried from
@@ -18,15 +18,22 @@ is inherently serial and is compiled once, serially, for both.
 
 A :class:`Kernels` is a flat namespace of the compiled hot functions, by name;
 :class:`solver.Simulation` calls every hot loop through one.
+
+The equations the loops call (``backends.sph``) are inlined into them, so the on-disk
+cache of a loop holds them too; numba keys that cache on the loop's own file only, so
+:func:`cached` adds the shared equations' source to the key: an edit there recompiles.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import types
+from pathlib import Path
 from typing import Callable
 
 from numba import njit
+from numba.core.caching import FunctionCache
 
 #: hot function name -> its Python source function (filled at import by ``@hot``)
 _SOURCES: dict[str, types.FunctionType] = {}
@@ -38,6 +45,34 @@ _SERIAL: set[str] = set()
 
 #: modules whose import registers every hot function
 _MODULES = ("boundaries", "eos", "forces", "integrator", "neighbours", "operators")
+
+
+@functools.lru_cache(maxsize=1)
+def _shared_source_hash() -> str:
+    """sha256 of the source of ``backends.sph``, the code inlined into every loop."""
+    import backends.sph
+
+    h = hashlib.sha256()
+    for p in sorted(Path(backends.sph.__file__).parent.glob("*.py")):
+        h.update(p.name.encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()
+
+
+class _SharedSourceCache(FunctionCache):
+    """numba's on-disk function cache, its index key extended by :func:`_shared_source_hash`."""
+
+    def _index_key(self, sig, codegen):
+        return (*super()._index_key(sig, codegen), _shared_source_hash())
+
+
+def cached(**options):
+    """``njit(**options)`` with the on-disk cache keyed also on ``backends.sph``'s source
+    (for every compiled function that calls the shared equations)."""
+    def decorate(f):
+        dispatcher = njit(**options)(f)
+        dispatcher._cache = _SharedSourceCache(dispatcher.py_func)
+        return dispatcher
+    return decorate
 
 
 def hot(f: types.FunctionType | None = None, *, serial: bool = False):
@@ -53,7 +88,7 @@ def hot(f: types.FunctionType | None = None, *, serial: bool = False):
     _SOURCES[f.__name__] = f
     if serial:
         _SERIAL.add(f.__name__)
-    return njit(cache=True)(f)
+    return cached()(f)
 
 
 class Kernels:
@@ -104,5 +139,5 @@ def parallel_kernels() -> Kernels:
     (lazily: numba compiles on first call, or loads its cache)."""
     _register_all()
     return Kernels("parallel", {
-        name: njit(cache=True, parallel=name not in _SERIAL)(_parallel_copy(f))
+        name: cached(parallel=name not in _SERIAL)(_parallel_copy(f))
         for name, f in _SOURCES.items()})

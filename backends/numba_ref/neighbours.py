@@ -90,6 +90,20 @@ def bin_particles(x, z, x0, z0, cx, cz, ncx, ncz):
     return cell_of, start, order
 
 
+@njit(inline="always")
+def _neighbour_cell(j, n, periodic, length):
+    """(cell index, image shift, valid) of the neighbour cell j on an axis of n cells:
+    across a periodic edge the cell holds the images shifted by one period (the cells
+    are >= the radius, and >= 3 per period); off a non-periodic edge there is none."""
+    if 0 <= j < n:
+        return j, 0.0, True
+    if not periodic:
+        return j, 0.0, False
+    if j < 0:
+        return j + n, -length, True
+    return j - n, length, True
+
+
 @hot
 def build_table(x, z, radius, x0, z0, cx, cz, ncx, ncz, lx, lz, px, pz,
                 nbr, dxs, dzs, counts):
@@ -108,23 +122,13 @@ def build_table(x, z, radius, x0, z0, cx, cz, ncx, ncz, lx, lz, px, pz,
         iz = ci - ix * ncz
         k = 0
         for ddx in range(-1, 2):
-            jx = ix + ddx
-            # minimum image: a neighbour cell across a periodic edge holds the images
-            # shifted by one period (the cells are >= the radius, and >= 3 per period)
-            shift_x = 0.0
-            if jx < 0 or jx >= ncx:
-                if not px:
-                    continue
-                shift_x = -lx if jx < 0 else lx
-                jx -= ncx if jx >= ncx else -ncx
+            jx, shift_x, valid = _neighbour_cell(ix + ddx, ncx, px, lx)
+            if not valid:
+                continue
             for ddz in range(-1, 2):
-                jz = iz + ddz
-                shift_z = 0.0
-                if jz < 0 or jz >= ncz:
-                    if not pz:
-                        continue
-                    shift_z = -lz if jz < 0 else lz
-                    jz -= ncz if jz >= ncz else -ncz
+                jz, shift_z, valid = _neighbour_cell(iz + ddz, ncz, pz, lz)
+                if not valid:
+                    continue
                 c = jx * ncz + jz
                 for s in range(start[c], start[c + 1]):
                     j = order[s]
@@ -194,15 +198,3 @@ class NeighbourTable:
                 self.dx = np.ascontiguousarray(self.dx[:, :keep])
                 self.dz = np.ascontiguousarray(self.dz[:, :keep])
 
-
-def brute_force_pairs(x, z, radius, lx=None, lz=None):
-    """Reference O(N^2) neighbour sets (for tests): list of sets of j for each i."""
-    dx = x[:, None] - x[None, :]
-    dz = z[:, None] - z[None, :]
-    if lx:
-        dx -= lx * np.round(dx / lx)
-    if lz:
-        dz -= lz * np.round(dz / lz)
-    close = dx * dx + dz * dz < radius * radius
-    np.fill_diagonal(close, False)
-    return [set(np.nonzero(row)[0].tolist()) for row in close]

@@ -24,14 +24,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from .kernels import kernel_w
+from backends.sph import cpu as eq
+from backends.sph.ids import FLUID
+
+from .compile import cached
 
 SHEPARD_LIMIT = 0.5
 
 
-@njit(cache=True)
+@cached()
 def probe_velocity(px, pz, x, z, u, w, mass, rho, kind, kernel, h, out_u, out_w, out_sum):
     """Shepard-interpolated u, w at each probe (NaN where the sum is below 0.5)."""
     r2max = 4.0 * h * h
@@ -40,14 +42,14 @@ def probe_velocity(px, pz, x, z, u, w, mass, rho, kind, kernel, h, out_u, out_w,
         su = 0.0
         sw = 0.0
         for j in range(x.size):
-            if kind[j] != 0:
+            if kind[j] != FLUID:
                 continue
             dx = px[k] - x[j]
             dz = pz[k] - z[j]
             r2 = dx * dx + dz * dz
             if r2 >= r2max:
                 continue
-            wv = mass[j] / rho[j] * kernel_w(kernel, math.sqrt(r2), h)
+            wv = mass[j] / rho[j] * eq.kernel_w(kernel, math.sqrt(r2), h)
             s += wv
             su += wv * u[j]
             sw += wv * w[j]
@@ -60,16 +62,16 @@ def probe_velocity(px, pz, x, z, u, w, mass, rho, kind, kernel, h, out_u, out_w,
             out_w[k] = np.nan
 
 
-@njit(cache=True)
+@cached()
 def _sigma(xp, zq, xs, zs, vs, kernel, h):
     s = 0.0
     for j in range(xs.size):
         r = math.sqrt((xp - xs[j]) ** 2 + (zq - zs[j]) ** 2)
-        s += vs[j] * kernel_w(kernel, r, h)
+        s += vs[j] * eq.kernel_w(kernel, r, h)
     return s
 
 
-@njit(cache=True)
+@cached()
 def probe_eta(ex, x, z, mass, rho, kind, kernel, h, z_start, z_top, step, still_level, out):
     """Free-surface elevation above ``still_level`` at each x in ``ex`` (NaN if none)."""
     for k in range(ex.size):
@@ -77,14 +79,14 @@ def probe_eta(ex, x, z, mass, rho, kind, kernel, h, z_start, z_top, step, still_
         # the fluid particles within a kernel support of the vertical line
         m = 0
         for j in range(x.size):
-            if kind[j] == 0 and abs(x[j] - xp) < 2.0 * h:
+            if kind[j] == FLUID and abs(x[j] - xp) < 2.0 * h:
                 m += 1
         xs = np.empty(m)
         zs = np.empty(m)
         vs = np.empty(m)
         m = 0
         for j in range(x.size):
-            if kind[j] == 0 and abs(x[j] - xp) < 2.0 * h:
+            if kind[j] == FLUID and abs(x[j] - xp) < 2.0 * h:
                 xs[m] = x[j]
                 zs[m] = z[j]
                 vs[m] = mass[j] / rho[j]

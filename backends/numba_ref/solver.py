@@ -1,8 +1,9 @@
-"""The reference time loop: one simulation of a :class:`harness.problem.Problem`.
+"""The reference solver: one simulation of a :class:`harness.problem.Problem`.
 
 Readable on purpose: each step is the paper's Table 2 in order (pressure from the
 EOS, B of eq. (4), forces, symplectic update), each stage a compiled function from
-the neighbouring modules. The loop over steps is Python; every loop over particles
+the neighbouring modules. The loop over steps is Python (:class:`backends.driver.TimeLoop`,
+shared with the other in-process backends); every loop over particles
 is compiled with numba. The compiled functions are called through ``self.k``, a
 :class:`.compile.Kernels` holding each by its name in the module that defines it
 (``self.k.interact`` is :func:`.forces.interact`, ``self.k.renormalisation``
@@ -41,21 +42,16 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from harness.problem import FLUID, KIND_NAMES, PISTON, Problem, add_diverged_state
+from backends import driver
+from backends.driver import Diverged, TimeLoop
+from harness.problem import FLUID, KIND_NAMES, PISTON, Problem
 
-from . import boundaries, forces, integrator, probes
+from backends.sph import equations, ids
+from backends.sph.ids import WALL_DEN_MIN
+
+from . import boundaries, forces
 from .compile import Kernels, reference_kernels
-from .kernels import KERNEL_IDS, SUPPORT, kernel_w
 from .neighbours import NeighbourTable, make_grid
-
-VISC_IDS = {"none": forces.VISC_NONE, "artificial": forces.VISC_ARTIFICIAL,
-            "laminar": forces.VISC_LAMINAR, "laminar+artificial": forces.VISC_BOTH}
-DDT_IDS = {"none": forces.DDT_NONE, "molteni": forces.DDT_MOLTENI,
-           "fourtakas": forces.DDT_FOURTAKAS}
-#: eq. (18) is used where its denominator times rho0 h exceeds this (else extrapolation)
-WALL_DEN_MIN = 0.05
-#: probe_flag bits (harness.cases.wavemaker uses the same values)
-FLAG_VELOCITY_THIN, FLAG_ETA_NONE = 1, 2
 
 
 @dataclass
@@ -66,15 +62,6 @@ class PhaseTimes:
     renormalisation: float = 0.0
     forces: float = 0.0
     integration: float = 0.0
-
-    def as_attrs(self) -> dict[str, float]:
-        return {f"time_{k}": v for k, v in self.__dict__.items()}
-
-
-@dataclass
-class Diverged(Exception):
-    time: float
-    reason: str
 
 
 @dataclass
@@ -107,8 +94,9 @@ class Evaluation:
         self.gux, self.guz, self.gwx, self.gwz = (np.zeros(n, f) for _ in range(4))
 
 
-class Simulation:
-    """State and settings of one run; :meth:`run` returns the snapshot Dataset.
+class Simulation(TimeLoop):
+    """State and settings of one run and its step; :meth:`run` (the loop of
+    :class:`backends.driver.TimeLoop`) returns the snapshot Dataset.
 
     ``kernels`` is the flavour of the compiled hot loops (:mod:`.compile`; default the
     serial reference); ``dtype`` the floating type of every per-particle field but
@@ -120,17 +108,14 @@ class Simulation:
         self.pb = problem
         self.k = reference_kernels() if kernels is None else kernels
         self.dtype = dtype
-        sp = problem.spec.scheme_params
-        self.sp = sp
-        self.corrected = problem.spec.scheme == "corrected"
-        self.kernel = KERNEL_IDS[sp["kernel"]]
-        self.h = problem.h
-        self.radius = SUPPORT * self.h
-        self.c0 = problem.c0
-        self.gamma = float(sp["gamma"])
-        self.visc = VISC_IDS[sp["viscosity"]]
-        self.ddt = DDT_IDS[sp["ddt"]]
-        self.lap_form = 1 if sp["laminar_form"] == "consistent" else 0
+        # sp, corrected, kernel, h, radius, c0, gamma, visc, ddt, laminar (ids.LAMINAR_*)
+        vars(self).update(ids.scheme_settings(problem))
+        sp = self.sp
+        #: all the interaction pass needs (forces.ForceParams)
+        self.force_params = forces.force_params(
+            self.h, self.c0, problem.rho0, self.gamma, sp["alpha"], problem.nu,
+            sp["ddt_coefficient"], problem.gravity[0], problem.gravity[1], self.visc,
+            self.ddt, sp["laminar_form"])
         self.progress = progress
         n = problem.n
         self.x, self.z = problem.x.copy(), problem.z.copy()
@@ -149,7 +134,7 @@ class Simulation:
         self.fk = np.zeros_like(self.table.dx)
         self.ev = Evaluation(n, dtype)
         self.corr = np.zeros(n, np.uint8)
-        self.self_w = kernel_w(self.kernel, 0.0, self.h)
+        self.self_w = equations.kernel_w(self.kernel, 0.0, self.h)
         self.times = PhaseTimes()
         self.steps = 0
         self.dt_min = math.inf
@@ -176,10 +161,8 @@ class Simulation:
             if nrm is None:
                 raise ValueError("the corrected scheme's wall pressure (eq. (18)) needs "
                                  "problem.normal for the boundary particles")
-            self.nx_ = np.ascontiguousarray(nrm[:, 0], dtype=float)
-            self.nz_ = np.ascontiguousarray(nrm[:, 1], dtype=float)
-        self.probe_on = (problem.probe_interval > 0.0
-                         and (problem.probes.size > 0 or problem.eta_probes.size > 0))
+            self.normal_x = np.ascontiguousarray(nrm[:, 0], dtype=float)
+            self.normal_z = np.ascontiguousarray(nrm[:, 1], dtype=float)
 
     # -- one force evaluation -------------------------------------------------
     def piston_back(self, t: float) -> float:
@@ -223,11 +206,11 @@ class Simulation:
         elif needs_sums:
             self.k.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
                                self.self_w, ev.wsum, ev.cgx, ev.cgz)
-        laminar = self.visc in (forces.VISC_LAMINAR, forces.VISC_BOTH)
-        if laminar and self.lap_form == 1:
+        consistent = self.laminar == ids.LAMINAR_CONSISTENT
+        if consistent:
             self.k.laplacian_weights(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
                                      self.include, self.h, ev.lap_norm)
-        if (laminar and self.lap_form == 1) or self.sp["shift_velocity"]:
+        if consistent or self.sp["shift_velocity"]:
             if not self.corrected:  # the velocity gradient needs B even in the standard scheme
                 self.k.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
                                        self.include, self.sp.get("min_det", 0.05), ev.bmat,
@@ -240,26 +223,23 @@ class Simulation:
         if self.wall_eq18:  # Table 2, step 3
             a_piston = self.piston.acceleration(t) if self.piston is not None else 0.0
             self.k.wall_pressure(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk,
-                                 self.mass, rho, self.kind, self.include, self.nx_,
-                                 self.nz_, pb.gravity[0], pb.gravity[1], a_piston, self.h,
+                                 self.mass, rho, self.kind, self.include, self.normal_x,
+                                 self.normal_z, pb.gravity[0], pb.gravity[1], a_piston, self.h,
                                  pb.rho0, self.sp["min_det"], WALL_DEN_MIN, ev.p,
                                  self.wall_mode)
         mu_max = self.k.interact(
-            tab.nbr, tab.dx, tab.dz, tab.count, self.fk, self.mass, rho, u, w, ev.p,
-            self.kind, self.moves, self.corr, ev.bmat, self.include,
-            self.h, self.c0, pb.rho0, self.gamma, self.sp["alpha"], pb.nu, self.visc,
-            self.ddt, self.sp["ddt_coefficient"], pb.gravity[0], pb.gravity[1],
-            self.lap_form, ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz, ev.ax, ev.az, ev.drho,
-            ev.mu,
-        )
+            (tab.nbr, tab.dx, tab.dz, tab.count, self.fk), (self.mass, rho, u, w, ev.p),
+            self.kind, self.moves, self.include, self.corrected, self.corr, ev.bmat,
+            self.force_params, (ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz),
+            ev.ax, ev.az, ev.drho, ev.mu)
         if self.wall_eq18:  # wall density is not integrated: eq. (18) gives the pressure
             ev.drho[self.bound] = 0.0
         if self.wall_eq18 or self.detect_fs:
             st = self.stats
             st["evaluations"] += 1
-            st["wall_eq18"] += int(np.count_nonzero(self.wall_mode == boundaries.WP_EQ18))
+            st["wall_eq18"] += int(np.count_nonzero(self.wall_mode == ids.WP_EQ18))
             st["wall_extrapolated"] += int(np.count_nonzero(
-                self.wall_mode == boundaries.WP_EXTRAPOLATED))
+                self.wall_mode == ids.WP_EXTRAPOLATED))
             st["free_surface"] += int(np.count_nonzero(self.fs))
         t3 = time.perf_counter()
         self.times.neighbours += t1 - t0
@@ -277,8 +257,8 @@ class Simulation:
         if self.sp["dt_fixed"] > 0.0:
             dt = self.sp["dt_fixed"]
         else:
-            dt = integrator.time_step(self.sp["cfl"], self.h, self.c0, a_max, mu_max, self.pb.nu,
-                                      self.visc in (forces.VISC_LAMINAR, forces.VISC_BOTH))
+            dt = equations.time_step(self.sp["cfl"], self.h, self.c0, a_max, mu_max,
+                                     self.pb.nu, ids.has_laminar(self.visc))
         self.dt_free = dt  # what stability allows; the run loop checks it for a collapse
         dt = min(dt, dt_limit)
         t0 = time.perf_counter()
@@ -310,8 +290,8 @@ class Simulation:
         if self.has_bound:
             self.boundary_state(x1, u1, rho1, t + dt)
         if self.pb.damping is not None:
-            dz_ = self.pb.damping
-            self.k.damp(dt, x1, u1, w1, self.kind, dz_.x0, dz_.x1, dz_.lam)
+            damping = self.pb.damping
+            self.k.damp(dt, x1, u1, w1, self.kind, damping.x0, damping.x1, damping.lam)
         self.wrap(x1, z1)
         self.x, self.z, self.u, self.w, self.rho = x1, z1, u1, w1, rho1
         self.times.integration += time.perf_counter() - t0
@@ -355,7 +335,7 @@ class Simulation:
             raise Diverged(t, f"density deviates by {ratio:.3g} of rho0 "
                               f"(limit max_density_ratio={self.sp['max_density_ratio']:g})")
 
-    # -- the whole run --------------------------------------------------------
+    # -- what the time loop (backends.driver.TimeLoop) asks of the solver -----
     def in_problem_order(self, a: np.ndarray) -> np.ndarray:
         """A new float64 (or integer) array of per-particle values in the problem's order."""
         out = np.empty(a.shape, np.float64 if a.dtype.kind == "f" else a.dtype)
@@ -374,181 +354,22 @@ class Simulation:
 
     def sample_probes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """u, w (at ``problem.probes``), eta (at ``problem.eta_probes``) and the flags."""
-        pb = self.pb
-        npr = max(pb.probes.shape[0], pb.eta_probes.size)
-        u = np.full(npr, np.nan)
-        w = np.full(npr, np.nan)
-        eta = np.full(npr, np.nan)
-        flag = np.zeros(npr, np.int8)
-        if pb.probes.size:
-            m = pb.probes.shape[0]
-            su = np.empty(m)
-            probes.probe_velocity(np.ascontiguousarray(pb.probes[:, 0]),
-                                  np.ascontiguousarray(pb.probes[:, 1]), self.x, self.z,
-                                  self.u, self.w, self.mass, self.rho, self.kind, self.kernel,
-                                  self.h, u[:m], w[:m], su)
-            flag[:m] |= np.where(np.isnan(u[:m]), FLAG_VELOCITY_THIN, 0).astype(np.int8)
-        if pb.eta_probes.size:
-            m = pb.eta_probes.size
-            # z is measured from the bed; start clear of the bed's own kernel deficit
-            z_start = min(2.0 * self.h, 0.5 * pb.still_level)
-            probes.probe_eta(np.ascontiguousarray(pb.eta_probes, dtype=float), self.x, self.z,
-                             self.mass, self.rho, self.kind, self.kernel, self.h, z_start,
-                             pb.domain.zmax, 0.25 * pb.dp, pb.still_level, eta[:m])
-            flag[:m] |= np.where(np.isnan(eta[:m]), FLAG_ETA_NONE, 0).astype(np.int8)
-        return u, w, eta, flag
+        return driver.sample_probes(self.pb, self.kernel, self.h, self.x, self.z, self.u, self.w,
+                                    self.rho, self.mass, self.kind)
 
-    def save_state(self, snaps, taken, samples, sample_times, wall: float):
-        """The run so far as a :class:`harness.checkpoint.RunState` (problem order)."""
-        from harness.checkpoint import FIELDS, RunState
+    def host_fields(self) -> dict[str, np.ndarray]:
+        return {k: self.in_problem_order(getattr(self, k)) for k in ("x", "z", "u", "w", "rho")}
 
-        return RunState(t=self.t, steps=self.steps,
-                        fields={k: self.in_problem_order(getattr(self, k)) for k in FIELDS},
-                        snapshot_times=list(taken), snapshots=list(snaps),
-                        probe_times=list(sample_times), probe_samples=list(samples),
-                        dt_min=self.dt_min, dt_max=self.dt_max,
-                        phase_times=dict(self.times.__dict__), stats=dict(self.stats),
-                        wall_time=wall)
-
-    def restore(self, st) -> None:
-        """Continue from a :class:`harness.checkpoint.RunState` (fields in problem order)."""
+    def load_fields(self, fields: dict[str, np.ndarray]) -> None:
         for k in ("x", "z", "u", "w", "rho"):
-            a = np.asarray(st.fields[k], float)[self.index]
+            a = np.asarray(fields[k], float)[self.index]
             setattr(self, k, a if k in ("x", "z") else a.astype(self.dtype))
-        self.t, self.steps = float(st.t), int(st.steps)
-        self.dt_min, self.dt_max = st.dt_min, st.dt_max
-        self.times = PhaseTimes(**{k: float(st.phase_times.get(k, 0.0))
-                                   for k in PhaseTimes.__dataclass_fields__})
-        self.stats.update({k: int(v) for k, v in st.stats.items() if k in self.stats})
 
-    def run(self) -> xr.Dataset:
-        spec = self.pb.spec
-        out_times = list(spec.output_times)
-        snaps: list[dict[str, np.ndarray]] = []
-        taken: list[float] = []
-        samples: list[tuple[np.ndarray, ...]] = []
-        sample_times: list[float] = []
-        self.t = t = 0.0
-        status, reason, t_fail = "ok", "", math.nan
-        eps = 1e-12 * max(1.0, spec.t_end)
-        interval = self.pb.probe_interval
-        n_samples = int(math.floor(spec.t_end / interval + 1e-9)) + 1 if self.probe_on else 0
-        k_sample = 0
-        resume, ckpt = self.pb.resume, self.pb.checkpoint
-        wall0, last_save = (resume.wall_time if resume is not None else 0.0), time.perf_counter()
-        started = last_save
-        if resume is not None:  # the state, snapshots and samples of the stopped run
-            self.restore(resume)
-            t = self.t
-            snaps, taken = list(resume.snapshots), list(resume.snapshot_times)
-            samples, sample_times = list(resume.probe_samples), list(resume.probe_times)
-            out_times = [v for v in out_times if v > t + eps]
-            k_sample = len(sample_times) if self.probe_on else 0
-        else:
-            if out_times and out_times[0] <= eps:
-                snaps.append(self.snapshot())
-                taken.append(out_times.pop(0))
-            if n_samples:
-                samples.append(self.sample_probes())
-                sample_times.append(0.0)
-                k_sample = 1
-        max_steps = int(self.sp.get("max_steps", 0))
-        try:
-            while t < spec.t_end - eps:
-                if max_steps and self.steps >= max_steps:
-                    # stopped by max_steps: end with a snapshot of the state reached
-                    if not taken or taken[-1] < t - eps:
-                        snaps.append(self.snapshot())
-                        taken.append(t)
-                    reason = f"stopped by max_steps = {max_steps} at t = {t:.6g} s"
-                    break
-                target = out_times[0] if out_times else spec.t_end
-                if k_sample < n_samples:
-                    target = min(target, k_sample * interval)
-                dt = self.step(target - t)
-                t = t + dt
-                if abs(target - t) <= eps:
-                    t = target
-                self.t = t
-                self.check(t)
-                if self.progress is not None:
-                    self.progress(t, self.steps)
-                if out_times and t >= out_times[0] - eps:
-                    snaps.append(self.snapshot())
-                    taken.append(out_times.pop(0))
-                if k_sample < n_samples and t >= k_sample * interval - eps:
-                    samples.append(self.sample_probes())
-                    sample_times.append(k_sample * interval)
-                    k_sample += 1
-                # the stability limit, not the step actually taken: a step cut short
-                # to land on a sample time can be arbitrarily small and is no collapse
-                if self.dt_free < 1e-9 * spec.t_end and t < spec.t_end - eps:
-                    raise Diverged(t, f"time step collapsed to {self.dt_free:.3g} s")
-                if ckpt is not None and time.perf_counter() - last_save >= ckpt.every:
-                    now = time.perf_counter()
-                    ckpt.save(self.save_state(snaps, taken, samples, sample_times,
-                                              wall0 + now - started))
-                    last_save = time.perf_counter()
-        except Diverged as exc:
-            status, reason, t_fail = "diverged", exc.reason, exc.time
-            last = self.snapshot()  # the state the divergence was detected in
-        except KeyboardInterrupt:  # keep what was done, then stop as asked
-            if ckpt is not None:
-                ckpt.save(self.save_state(snaps, taken, samples, sample_times,
-                                          wall0 + time.perf_counter() - started))
-            raise
-        ds = self.dataset(snaps, taken, t, status, reason, t_fail)
-        if status == "diverged":
-            add_diverged_state(ds, last)
-        if resume is not None:
-            ds.attrs.update(resumed_from=resume.source, resumed_at=float(resume.t),
-                            resumed_steps=int(resume.steps), wall_time_before=wall0)
-        if self.probe_on:
-            self.add_probes(ds, samples, sample_times)
-        return ds
+    def phase_times(self) -> dict[str, float]:
+        return dict(self.times.__dict__)
 
-    def add_probes(self, ds: xr.Dataset, samples, sample_times) -> None:
-        npr = max(self.pb.probes.shape[0], self.pb.eta_probes.size)
-        ds.coords["time"] = np.asarray(sample_times, float)
-        ds.coords["probe"] = np.arange(npr)
-        names = ["probe_u", "probe_w", "probe_eta", "probe_flag"]
-        for k, name in enumerate(names):
-            if name == "probe_eta" and not self.pb.eta_probes.size:
-                continue
-            if name in ("probe_u", "probe_w") and not self.pb.probes.size:
-                continue
-            arr = (np.stack([s[k] for s in samples]) if samples
-                   else np.zeros((0, npr), np.int8 if k == 3 else float))
-            ds[name] = (("time", "probe"), arr)
-
-    def dataset(self, snaps, taken, t, status, reason, t_fail) -> xr.Dataset:
-        n = self.pb.n
-        data = {}
-        for name in ("x", "z", "u", "w", "p", "rho"):
-            arr = np.stack([s[name] for s in snaps]) if snaps else np.zeros((0, n))
-            data[name] = (("snapshot_time", "particle"), arr)
-        data["kind"] = (("particle",), self.in_problem_order(self.kind))
-        attrs = {
-            "status": status,
-            "reason": reason,
-            "diverged_time": t_fail,
-            "t_reached": t,
-            "steps": self.steps,
-            "dt_min": self.dt_min if self.steps else math.nan,
-            "dt_max": self.dt_max if self.steps else math.nan,
-            **self.times.as_attrs(),
-        }
-        ne = self.stats["evaluations"]
-        if ne:
-            nb = max(int(np.count_nonzero(self.bound)), 1)
-            attrs["wall_eq18_fraction"] = self.stats["wall_eq18"] / (ne * nb)
-            attrs["wall_extrapolated_fraction"] = self.stats["wall_extrapolated"] / (ne * nb)
-            attrs["free_surface_particles_mean"] = self.stats["free_surface"] / ne
-        return xr.Dataset(
-            data,
-            coords={"snapshot_time": np.asarray(taken, float), "particle": np.arange(n)},
-            attrs=attrs,
-        )
+    def load_phase_times(self, d: dict[str, float]) -> None:
+        self.times = PhaseTimes(**d)
 
 
 def simulate(problem: Problem, progress=None) -> xr.Dataset:

@@ -6,14 +6,14 @@ Everything is taken over the settled window [window_start, window_end]:
 
 - ``probe_l1_<v>``: eq. (22) of the paper, sum |v_sph - v_ref| / sum |v_ref|;
 - ``amplitude_ratio_<v>``, ``phase_lag_<v>``, ``probe_mean_<v>``: a least-squares fit of
-  the first two harmonics plus a mean (:func:`harness.metrics.amplitude_phase`);
+  the first two harmonics plus a mean (:func:`.wave_signal.amplitude_phase`);
 - ``probe_l1_wave_<v>``: eq. (22) with the running one-period mean of the error
-  removed (:func:`harness.metrics.l1_relative_wave_band`), i.e. without the closed
+  removed (:func:`.wave_signal.l1_relative_wave_band`), i.e. without the closed
   flume's return current and slow seiche; ``probe_slow_rms_<v>``: the root mean square
   of that running mean;
 - ``probe_reflection`` and ``probe_incident_ratio``: the first harmonic of eta and u
   split into waves travelling in +x and -x by linear theory
-  (:func:`harness.metrics.incident_reflected`), an apparent reflection (an upper
+  (:func:`.wave_signal.incident_reflected`), an apparent reflection (an upper
   bound: a velocity-to-elevation ratio off linear theory reads as reflection too).
 """
 
@@ -28,6 +28,7 @@ import xarray as xr
 from references import wavenumber
 
 from .. import metrics
+from . import wave_signal
 
 
 def wave_probe_norms(p: Mapping[str, Any], probes: xr.Dataset) -> dict[str, float]:
@@ -46,7 +47,7 @@ def wave_probe_norms(p: Mapping[str, Any], probes: xr.Dataset) -> dict[str, floa
         except ValueError:
             out[f"probe_l1_{name}"] = math.nan
         try:
-            ap = metrics.amplitude_phase(t[sel], num, ref, p["period"])
+            ap = wave_signal.amplitude_phase(t[sel], num, ref, p["period"])
             ratio, lag, mean = ap.amplitude_ratio, ap.phase_lag, ap.mean_signal
         except ValueError:
             ratio = lag = mean = math.nan
@@ -68,10 +69,10 @@ def apparent_reflection(p: Mapping[str, Any], t, sel, probes: xr.Dataset) -> dic
     k = wavenumber(p["period"], d, p["gravity"])
     gain = 2.0 * math.pi / p["period"] * math.cosh(k * z) / math.sinh(k * d)
     try:
-        sim = metrics.incident_reflected(t[sel], probes["eta"].values[sel, 0],
-                                         probes["u"].values[sel, 0], p["period"], gain)
-        ref = metrics.incident_reflected(t[sel], probes["eta_ref"].values[sel, 0],
-                                         probes["u_ref"].values[sel, 0], p["period"], gain)
+        sim = wave_signal.incident_reflected(t[sel], probes["eta"].values[sel, 0],
+                                             probes["u"].values[sel, 0], p["period"], gain)
+        ref = wave_signal.incident_reflected(t[sel], probes["eta_ref"].values[sel, 0],
+                                             probes["u_ref"].values[sel, 0], p["period"], gain)
         return {"probe_reflection": sim.reflection,
                 "probe_incident_ratio": sim.incident / ref.incident}
     except (ValueError, ZeroDivisionError):
@@ -83,8 +84,8 @@ def slow_part_norms(name: str, t, sel, num, ref, period: float) -> dict[str, flo
     ``num`` and its reference ``ref`` (the running mean needs the samples around the
     window's edges), over the window ``sel``."""
     try:
-        slow = metrics.period_mean(t, num - ref, period)
-        wave = metrics.l1_relative_wave_band(t, ref, num, period, select=sel)
+        slow = wave_signal.period_mean(t, num - ref, period)
+        wave = wave_signal.l1_relative_wave_band(t, ref, num, period, select=sel)
         s = slow[sel]
         s = s[np.isfinite(s)]
         rms = float(np.sqrt(np.mean(s * s))) if s.size else math.nan

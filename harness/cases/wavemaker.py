@@ -4,7 +4,7 @@ Geometry and coordinates
     x from the piston's rest position (the fluid-side face of the piston at rest is
     x = 0), z up from the bed, so the paper's probe point (6, 0, 0.4) is x = 6 m,
     z = 0.4 m. The analytical reference uses z measured from the still-water level,
-    z_swl = z - depth (REFERENCES.md convention).
+    z_swl = z - depth (the convention of ``docs/conventions.md``).
 
 Fluid
     A lattice of ``nx = round(L / dp)`` columns of spacing ``dx = L / nx`` and
@@ -46,7 +46,7 @@ Damping
     particles after each corrector. This is DualSPHysics's form
     (numerator x - x0, strongest at the far wall); the paper's eq. (21) prints
     x - x1, which would damp most where the zone starts and not at all at the wall
-    (REFERENCES.md, "Damping zone").
+    (``docs/conventions.md``, "Damping zone").
 
 Probes and reference
     A velocity probe at (probe_x, probe_z) (Shepard-normalised kernel interpolation
@@ -61,13 +61,14 @@ Probes and reference
     ``probe_mean_u`` records it. Norms (eq. (22)) are taken over the settled window
     [window_start, window_end] (default 5 s to 15 s, five periods after the
     transient). Beside them, ``probe_l1_wave_*`` is eq. (22) with the running
-    one-period mean of the error removed (:func:`harness.metrics.l1_relative_wave_band`):
-    the error of the wave itself, without the return current and the slow seiche
-    of the closed flume (its round trip 2 L / sqrt(g d) is about 12 s here), whose
-    size ``probe_slow_rms_*`` gives (root mean square of that running mean).
-    ``probe_reflection`` splits the first harmonic of eta and u at the probe into
-    waves travelling in +x and -x (linear theory, :func:`harness.metrics.incident_reflected`):
-    an apparent reflection (what the damping zone and the far wall send back, but
+    one-period mean of the error removed
+    (:func:`harness.cases.wave_signal.l1_relative_wave_band`): the error of the wave
+    itself, without the return current and the slow seiche of the closed flume (its
+    round trip 2 L / sqrt(g d) is about 12 s here), whose size ``probe_slow_rms_*``
+    gives (root mean square of that running mean). ``probe_reflection`` splits the
+    first harmonic of eta and u at the probe into waves travelling in +x and -x
+    (linear theory, :func:`harness.cases.wave_signal.incident_reflected`): an
+    apparent reflection (what the damping zone and the far wall send back, but
     also any velocity-to-elevation ratio that differs from linear theory);
     ``probe_incident_ratio`` is the incident wave's amplitude against the theory's.
 """
@@ -84,14 +85,13 @@ from references import StokesWave2, paddle_amplitudes, stroke, validity, wavenum
 
 from ..errors import SpecError
 from ..params import Param, table
-from ..problem import FLUID, PISTON, WALL, DampingZone, Domain, PistonMotion, Problem
+from ..problem import (FLAG_ETA_NONE, FLAG_VELOCITY_THIN, FLUID, PISTON, WALL, DampingZone, Domain,
+                       PistonMotion, Problem)
 from ..spec import RunSpec
 from .base import Case
 from .wave_probes import wave_probe_norms
 
 #: bits of the ``flag`` probe variable
-FLAG_VELOCITY_THIN = 1   # Shepard sum at the velocity probe below 0.5: u, w are NaN
-FLAG_ETA_NONE = 2        # no free-surface crossing found on the probe's vertical: eta is NaN
 
 Z_CONVENTION = ("z up from the bed (x from the piston's rest position); the Stokes "
                 "reference is evaluated at z_swl = z - depth")

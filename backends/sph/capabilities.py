@@ -1,0 +1,16 @@
+"""What the shared scheme cannot do, checked before a run by every backend built on it."""
+
+from __future__ import annotations
+
+from harness.errors import CapabilityError
+
+
+def refuse_standard_shifting(backend: str, spec) -> None:
+    """Shifting near a free surface needs the corrected scheme's eq. (19) detection; the
+    standard scheme has none, so a wavemaker run that asks for both is refused."""
+    if (spec.case == "wavemaker" and spec.scheme == "standard"
+            and spec.scheme_params.get("shifting", 0.0) != 0.0):
+        raise CapabilityError(
+            f"backend '{backend}' does not shift particles near a free surface with the "
+            "standard scheme (it has no free-surface detection; the corrected scheme's "
+            "eq. (19) provides one): set shifting=0 or use --scheme corrected")

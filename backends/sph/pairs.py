@@ -1,0 +1,97 @@
+"""The interaction of one pair (i, j): continuity, density diffusion and momentum.
+
+Composed from :mod:`.equations` and compiled with it for every target; each backend's
+loop over a particle's neighbours calls :func:`interaction_add` per pair and
+:func:`interaction_result` once. Particle i uses the standard operators (eqs. (8),
+(9)) or the corrected ones (eqs. (16), (17)) as its ``corrected`` flag says: the
+corrected scheme falls back to the standard operators on free-surface particles and
+where B_i was not formed (Table 2, step 7); the standard scheme passes False.
+
+``prm`` = (h, eta2, c0, rho0, B, alpha, nu, delta, gx, gz, artificial, laminar,
+diffusion, a, c2, c3, c4, c5): ``artificial`` switches eq. (10) on, ``laminar`` is an
+``ids.LAMINAR_*`` code, ``diffusion`` an ``ids.DDT_*`` code (``ids.diffusion_form``),
+(a, c2 .. c5) Fourtakas's series (``equations.hydrostatic_coefficients``).
+"""
+
+from __future__ import annotations
+
+from .equations import (
+    F, apply_b, artificial_viscosity_eq10, continuity_eq8, continuity_eq16, density_rate,
+    diffusion_fourtakas, diffusion_molteni_eq11, laminar_consistent, laminar_lo_shao,
+    momentum_eq9, momentum_eq17, viscous_mu,
+)
+from .ids import DDT_FOURTAKAS, DDT_MOLTENI, LAMINAR_CONSISTENT, LAMINAR_LO_SHAO
+
+
+def interacts(fluid_i, fluid_j, included_j):
+    """Whether neighbour j enters particle i's sums: only neighbours kept by Table 2
+    (steps 5-6), and a boundary particle sums over fluid neighbours only (DualSPHysics's
+    dynamic boundary condition)."""
+    return included_j and (fluid_i or fluid_j)
+
+
+def interaction_add(acc, corrected, own, b, other, dx, dz, f, prm, g_i, grad_i):
+    """``acc`` = (a_x, a_z, continuity sum, diffusion sum, max_j |mu_ij|) of particle i
+    with neighbour j added. ``own`` = (rho_i, p_i, u_i, w_i, fluid_i, moves_i),
+    ``b`` = (b00, b01, b11) of B_i, ``other`` = (m_j, V_j, rho_j, p_j, u_j, w_j,
+    fluid_j); ``g_i``, ``grad_i``: the consistent Laplacian's weights and velocity
+    gradient at i (read only with ``laminar`` = LAMINAR_CONSISTENT). Only a particle
+    that moves gets an acceleration."""
+    acx, acz, dr, diff, mu_max = acc
+    rho_i, p_i, u_i, w_i, fluid_i, moves_i = own
+    m_j, vol_j, rho_j, p_j, u_j, w_j, fluid_j = other
+    (h, eta2, c0, rho0, b_eos, alpha, nu, delta, gx, gz, artificial, laminar, diffusion,
+     a, c2, c3, c4, c5) = prm
+    r2 = dx * dx + dz * dz
+    vx = u_i - u_j
+    vz = w_i - w_j
+    vdotr = vx * dx + vz * dz
+    mu = viscous_mu(h, vdotr, r2, eta2)
+    if abs(mu) > mu_max:
+        mu_max = abs(mu)
+    gwx = f * dx
+    gwz = f * dz
+    if corrected:
+        cgx, cgz = apply_b(b[0], b[1], b[2], gwx, gwz)
+        dr += continuity_eq16(vol_j, vx, vz, cgx, cgz)
+    else:
+        cgx, cgz = gwx, gwz
+        dr += continuity_eq8(vol_j, vx, vz, gwx, gwz)
+    if fluid_i and fluid_j:  # density diffusion between fluid particles only
+        if diffusion == DDT_MOLTENI:
+            diff += diffusion_molteni_eq11(rho_j - rho_i, f, r2, eta2, vol_j)
+        elif diffusion == DDT_FOURTAKAS:
+            diff += diffusion_fourtakas(rho_i, rho_j, rho0, b_eos, gx, gz, dx, dz,
+                                        (a, c2, c3, c4, c5), f, r2, eta2, vol_j)
+    if moves_i:
+        if corrected:
+            tx, tz = momentum_eq17(vol_j, p_i, p_j, rho_i, cgx, cgz)
+        else:
+            tx, tz = momentum_eq9(m_j, p_i, p_j, rho_i, rho_j, gwx, gwz)
+        acx -= tx
+        acz -= tz
+        if artificial:
+            tx, tz = artificial_viscosity_eq10(alpha, c0, mu, vdotr, rho_i, rho_j, m_j, gwx,
+                                               gwz)
+            acx -= tx
+            acz -= tz
+        if laminar == LAMINAR_CONSISTENT:
+            tx, tz = laminar_consistent(nu, vol_j, f, r2, eta2, dx, dz, vx, vz, g_i, grad_i)
+            acx += tx
+            acz += tz
+        elif laminar == LAMINAR_LO_SHAO:
+            tx, tz = laminar_lo_shao(nu, m_j, f, r2, eta2, rho_i, rho_j, vx, vz)
+            acx += tx
+            acz += tz
+    return acx, acz, dr, diff, mu_max
+
+
+def interaction_result(acc, rho_i, moves_i, prm):
+    """(a_x, a_z, drho/dt, max_j |mu_ij|) of particle i from its sums: gravity added to
+    the acceleration of a particle that moves (0 otherwise)."""
+    acx, acz, dr, diff, mu_max = acc
+    h, c0, delta, gx, gz = prm[0], prm[2], prm[7], prm[8], prm[9]
+    drho = density_rate(rho_i, dr, diff, delta, h, c0)
+    if moves_i:
+        return acx + gx, acz + gz, drho, mu_max
+    return F(0.0), F(0.0), drho, mu_max
