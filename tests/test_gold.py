@@ -1,7 +1,8 @@
 """The reference backend against small gold files: its state after a few steps of four
 fixed cases (Taylor-Green and a 2 m flume, both schemes) as written by
-``tests/gold_make.py`` before the physics was rewritten once for every backend (the
-rewrite reproduced them bit for bit). A change to any equation, its order of
+``tests/gold_make.py`` right after the physics was rewritten once for every backend
+(a rewrite whose results were bit-identical to the code before it on seven TG and
+wavemaker runs of both CPU backends). A change to any equation, its order of
 operations or the time loop shows here; rewrite the gold files only for a change meant
 to alter the results, and say so in its commit."""
 
