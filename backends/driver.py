@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
+from harness.checkpoint import StopGuard
 from harness.problem import FLAG_ETA_NONE, FLAG_VELOCITY_THIN, FLUID, Problem, add_diverged_state
 
 #: the probe variables of a run's Dataset, on (time, probe)
@@ -166,13 +167,12 @@ class TimeLoop:
         out_times = list(spec.output_times)
         rec = Record()
         self.t = t = 0.0
-        status, reason, t_fail = "ok", "", math.nan
         eps = 1e-12 * max(1.0, spec.t_end)
         interval = pb.probe_interval
         probe_on = probes_on(pb)
         n_samples = int(math.floor(spec.t_end / interval + 1e-9)) + 1 if probe_on else 0
         k_sample = 0
-        resume, ckpt = pb.resume, pb.checkpoint
+        resume = pb.resume
         wall0, last_save = (resume.wall_time if resume is not None else 0.0), time.perf_counter()
         started = last_save
         if resume is not None:  # the state, snapshots and samples of the stopped run
@@ -189,6 +189,21 @@ class TimeLoop:
                 rec.sample_times.append(0.0)
                 k_sample = 1
         max_steps = int(spec.scheme_params.get("max_steps", 0))
+        with StopGuard() as guard:
+            return self._loop(guard, rec, t, out_times, k_sample, n_samples, eps, max_steps,
+                              wall0, started, last_save)
+
+    def _loop(self, guard, rec, t, out_times, k_sample, n_samples, eps, max_steps,
+              wall0, started, last_save) -> xr.Dataset:
+        """The step loop of :meth:`run`, under ``guard``: a Ctrl-C (or SIGTERM) stops it
+        with a checkpoint save that further signals cannot interrupt."""
+        pb = self.pb
+        spec = pb.spec
+        interval = pb.probe_interval
+        probe_on = probes_on(pb)
+        resume, ckpt = pb.resume, pb.checkpoint
+        status, reason, t_fail = "ok", "", math.nan
+        saved_steps = -1
         try:
             while t < spec.t_end - eps:
                 if max_steps and self.steps >= max_steps:
@@ -222,14 +237,20 @@ class TimeLoop:
                     raise Diverged(t, f"time step collapsed to {self.dt_free:.3g} s")
                 if ckpt is not None and time.perf_counter() - last_save >= ckpt.every:
                     now = time.perf_counter()
-                    ckpt.save(self.save_state(rec, wall0 + now - started))
+                    with guard.holding():  # a Ctrl-C now waits for the file
+                        ckpt.save(self.save_state(rec, wall0 + now - started))
+                        saved_steps = self.steps
                     last_save = time.perf_counter()
+                    guard.deliver_pending()
         except Diverged as exc:
             status, reason, t_fail = "diverged", exc.reason, exc.time
             last = self.snapshot()  # the state the divergence was detected in
         except KeyboardInterrupt:  # keep what was done, then stop as asked
-            if ckpt is not None:
-                ckpt.save(self.save_state(rec, wall0 + time.perf_counter() - started))
+            # the guard records every further SIGINT/SIGTERM from the first one on,
+            # so a storm of Ctrl-Cs cannot cut this save
+            if ckpt is not None and saved_steps != self.steps:
+                with guard.holding():
+                    ckpt.save(self.save_state(rec, wall0 + time.perf_counter() - started))
             raise
         ds = self.dataset(rec, t, status, reason, t_fail)
         if status == "diverged":

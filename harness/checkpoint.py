@@ -34,6 +34,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -78,6 +81,28 @@ class RunState:
     wall_time: float = 0.0
     #: where this state was read from (empty for a state made in memory)
     source: str = ""
+    #: the earlier pieces of this run, each ``{"t_start", "t_end", "wall_time", "host",
+    #: "started", "ended"}`` (:func:`segment`), oldest first
+    segments: list[dict] = field(default_factory=list)
+
+
+def segment(t_start: float, t_end: float, wall_time: float, host: str = "",
+            started: str = "", ended: str = "") -> dict:
+    """One piece of a run done by one process: simulated times, wall seconds, host and
+    UTC start/end (ISO strings)."""
+    return {"t_start": float(t_start), "t_end": float(t_end), "wall_time": float(wall_time),
+            "host": str(host), "started": str(started), "ended": str(ended)}
+
+
+def _segments_of(value) -> list[dict]:
+    """The ``segments`` attribute (a JSON list) as a list of dicts; [] when absent."""
+    if value is None or value == "":
+        return []
+    try:
+        out = json.loads(value) if isinstance(value, str) else list(value)
+    except (TypeError, ValueError):
+        return []
+    return [dict(d) for d in out if isinstance(d, dict)]
 
 
 @dataclass
@@ -86,6 +111,92 @@ class Checkpointer:
 
     save: Callable[[RunState], None]
     every: float = 600.0
+
+
+# --------------------------------------------------------------------------
+# saving through repeated Ctrl-C
+# --------------------------------------------------------------------------
+
+class StopGuard:
+    """While a run steps (``with StopGuard() as guard``): a SIGINT or SIGTERM goes to the
+    handler that was in place (Ctrl-C raises KeyboardInterrupt, the command line's
+    SIGTERM :class:`harness.cli.Terminated`, an ignored signal stays ignored), but
+    from that first stop request, and during every :meth:`holding` block (a periodic
+    save), further SIGINTs and SIGTERMs are only recorded, so a storm of Ctrl-Cs
+    cannot cut the checkpoint being written. The handlers in place before are put
+    back on exit. Outside the main thread (where Python runs no signal handlers) it
+    does nothing."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self):
+        self.active = threading.current_thread() is threading.main_thread()
+        self.previous: dict[int, object] = {}
+        self.pending: list[int] = []
+        self.stopping = False  # a stop request was delivered: record from now on
+        self._hold = 0
+
+    def __enter__(self) -> "StopGuard":
+        if self.active:
+            for name in self.SIGNALS:
+                num = getattr(signal, name, None)
+                if num is None:
+                    continue
+                try:
+                    self.previous[num] = signal.getsignal(num)
+                    signal.signal(num, self._handler)
+                except (ValueError, OSError):  # not settable here: leave it alone
+                    self.previous.pop(num, None)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for num, handler in self.previous.items():
+            try:
+                signal.signal(num, handler if handler is not None else signal.SIG_DFL)
+            except (ValueError, OSError, TypeError):
+                pass
+        self.previous = {}
+
+    def _handler(self, signum, frame):
+        if self.stopping or self._hold:
+            self.pending.append(signum)
+            return
+        self._deliver(signum, frame)
+
+    def _deliver(self, signum, frame):
+        prev = self.previous.get(signum, signal.SIG_DFL)
+        if prev in (signal.SIG_IGN, None):
+            return
+        if prev == signal.SIG_DFL:  # the default action (end the process), as without us
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        self.stopping = True
+        prev(signum, frame)  # raises KeyboardInterrupt (or Terminated) as a rule
+        self.stopping = False  # a handler that returned asked for no stop
+
+    class _Holding:
+        def __init__(self, guard):
+            self.guard = guard
+
+        def __enter__(self):
+            self.guard._hold += 1
+
+        def __exit__(self, *exc):
+            self.guard._hold -= 1
+
+    def holding(self) -> "StopGuard._Holding":
+        """A block (a checkpoint save) that SIGINT/SIGTERM do not interrupt: a signal
+        that comes meanwhile is delivered by :meth:`deliver_pending` afterwards."""
+        return StopGuard._Holding(self)
+
+    def deliver_pending(self) -> None:
+        """Hand the first signal recorded during a :meth:`holding` block to its handler
+        (after a periodic save: Ctrl-C pressed while it was written stops the run)."""
+        if self.pending and not self.stopping:
+            signum = self.pending[0]
+            self.pending.clear()
+            self._deliver(signum, None)
 
 
 # --------------------------------------------------------------------------
@@ -105,6 +216,7 @@ def to_tree(state: RunState, spec: RunSpec, backend: str, backend_version: str) 
         "phase_times": json.dumps(state.phase_times), "stats": json.dumps(state.stats),
         "spec_json": spec.to_json(), "spec_hash": spec.content_hash(),
         "backend": backend, "backend_version": backend_version,
+        "segments": json.dumps(state.segments),
     }
     snaps = xr.Dataset(
         {k: (("snapshot_time", "particle"),
@@ -174,7 +286,8 @@ def read(path: str | Path) -> Stored:
             dt_min=float(a["dt_min"]) if int(a["steps"]) else math.inf,
             dt_max=float(a["dt_max"]) if int(a["steps"]) else 0.0,
             phase_times=json.loads(a["phase_times"]), stats=json.loads(a["stats"]),
-            wall_time=float(a["wall_time"]), source=str(path))
+            wall_time=float(a["wall_time"]), source=str(path),
+            segments=_segments_of(a.get("segments")))
         spec = RunSpec.from_json(a["spec_json"])
     except (KeyError, ValueError, TypeError) as exc:
         raise CheckpointError(f"{path}: incomplete checkpoint ({type(exc).__name__}: "
@@ -227,7 +340,10 @@ def state_from_run(tree: xr.DataTree, source: str = "") -> Stored:
                   dt_max=float(a.get("dt_max", 0.0)) if steps else 0.0,
                   phase_times=phase, wall_time=float(a.get("wall_time_total",
                                                            a.get("wall_time", 0.0))),
-                  source=source)
+                  source=source, segments=_segments_of(a.get("segments")) or [segment(
+                      0.0, t_reached, float(a.get("wall_time_total", a.get("wall_time", 0.0))),
+                      str(a.get("host", "")), str(a.get("start_time", "")),
+                      str(a.get("end_time", "")))])
     return Stored(st, spec, str(a.get("backend", "")), str(a.get("backend_version", "")), status)
 
 

@@ -14,10 +14,10 @@ import math
 import sys
 from pathlib import Path
 
-from . import crosscheck, perf
+from . import crosscheck, perf, storage
 from .api import verify_result
 from .cases import get_case
-from .cli_types import assignment, comma_list, positive_int
+from .cli_types import SetAction, assignment, comma_list, nonnegative_float, positive_int
 from .comparison import compare
 from .console import fmt, print_table
 from .errors import HarnessError, SpecError
@@ -25,7 +25,7 @@ from .executor import make_executor
 from .nightly import load_suite, print_night, run_nightly
 from .registry import describe_backends
 from .resolve import all_params
-from .runner import run_spec
+from .runner import check_norms_setup, run_spec
 from .sweep import spec_sweep
 
 DEFAULT_OUT = Path("reports") / "runs"
@@ -87,7 +87,7 @@ def _common(multi: bool, single_variant: bool = True) -> argparse.ArgumentParser
         p.add_argument("--nx", type=int, help="particles per side")
         p.add_argument("--dp", type=float, help="particle spacing in metres")
     p.add_argument("--t-end", type=float, default=None, help="end time in seconds")
-    p.add_argument("--set", dest="params", action="append", type=assignment, default=[],
+    p.add_argument("--set", dest="params", action=SetAction, type=assignment, default=[],
                    metavar="NAME=VALUE", help="override a case or scheme parameter (repeatable)")
     p.add_argument("--seed", type=int, default=0, help="random seed (lattice perturbation)")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder ({DEFAULT_OUT})")
@@ -186,6 +186,7 @@ def _summary(result_norms, **extra):
 def cmd_run(args) -> int:
     (spec,) = spec_sweep(args.case, args.scheme, args.variant, nx=args.nx, dp=args.dp,
                      t_end=args.t_end, params=dict(args.params), seed=args.seed)
+    check_norms_setup(spec)  # norms the run could not take: refuse before running
     factory = _progress_factory(args)
     progress = factory(spec) if factory else None
     try:
@@ -372,7 +373,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume-from", type=Path, default=None, metavar="FILE",
                    help="continue from a checkpoint or a finished run file whose spec differs "
                         "only in --t-end, snapshot times or the error-norm window")
-    r.add_argument("--checkpoint-every", type=float, default=600.0, metavar="SECONDS",
+    r.add_argument("--checkpoint-every", type=nonnegative_float, default=600.0,
+                   metavar="SECONDS",
                    help="save the run's state beside its file every SECONDS of wall time and "
                         "on Ctrl-C; rerunning the same command resumes it (0: never; "
                         "default 600)")
@@ -432,25 +434,76 @@ class Terminated(KeyboardInterrupt):
     saves its checkpoint (:mod:`harness.checkpoint`) before the process ends."""
 
 
+#: when a Ctrl-C or SIGTERM of this process last asked it to stop (empty: not yet)
+_STOP_AT: list[float] = []
+#: seconds after a stop request in which further SIGINT/SIGTERM are ignored, so a burst
+#: of Ctrl-Cs cannot cut the clean-up (a run's checkpoint save is guarded by its loop,
+#: :class:`harness.checkpoint.StopGuard`); one pressed later stops the clean-up itself
+STOP_GRACE = 2.0
+
+
+def _stop(exc_type, signum) -> None:
+    import time
+
+    now = time.monotonic()
+    if _STOP_AT and now - _STOP_AT[-1] < STOP_GRACE:
+        return  # a repeat of the stop already under way
+    _STOP_AT.append(now)
+    raise exc_type()
+
+
 def _on_sigterm(signum, frame):
-    raise Terminated()
+    _stop(Terminated, signum)
+
+
+def _on_sigint(signum, frame):
+    _stop(KeyboardInterrupt, signum)
+
+
+#: the subcommands that write under ``--out``
+_WRITES_OUT = ("run", "verify", "compare", "nightly", "report")
 
 
 def main(argv=None) -> int:
+    """The command line; in the main thread with this process's SIGTERM and SIGINT
+    handlers for the duration (the previous ones are put back, for callers in-process)."""
     import signal
     import threading
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _on_sigterm)
+    if threading.current_thread() is not threading.main_thread():
+        return _main(argv)
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    _STOP_AT.clear()
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    if before[signal.SIGINT] is not signal.SIG_IGN:  # a background job's ignored Ctrl-C
+        signal.signal(signal.SIGINT, _on_sigint)     # stays ignored
+    try:
+        return _main(argv)
+    finally:
+        for s, h in before.items():
+            signal.signal(s, h if h is not None else signal.SIG_DFL)
+
+
+def _main(argv) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # _OneLineParser printed its one-line usage error
         return 0 if exc.code in (0, None) else 2
     try:
+        if args.command in _WRITES_OUT and getattr(args, "out", None) is not None:
+            storage.check_writable(args.out, create=False)  # refuse before any computing
         return int(args.func(args))
     except HarnessError as exc:
         print(f"sph-harness: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a write the harness did not translate: still one line
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"sph-harness: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("sph-harness: error: out of memory (a smaller problem, or fewer --jobs)",
+              file=sys.stderr)
         return 2
     except Terminated:
         print("sph-harness: terminated (SIGTERM); a run in progress saved its checkpoint",

@@ -8,9 +8,10 @@ Each turns one command-line string into a value or raises
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Callable, TypeVar
 
-__all__ = ["assignment", "comma_list", "positive_int"]
+__all__ = ["SetAction", "assignment", "comma_list", "nonnegative_float", "positive_int"]
 
 T = TypeVar("T")
 
@@ -31,6 +32,34 @@ def assignment(text: str) -> tuple[str, str]:
         raise argparse.ArgumentTypeError(f"--set expects NAME=VALUE, got {text!r}")
     name, value = text.split("=", 1)
     return name.strip(), value.strip()
+
+
+class SetAction(argparse.Action):
+    """``--set NAME=VALUE`` (repeatable, with :func:`assignment` as its type): collects
+    the pairs and refuses one name given twice with different values (the same value
+    twice is kept once)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        items = list(getattr(namespace, self.dest, None) or [])
+        name, value = values
+        for old_name, old_value in items:
+            if old_name == name and old_value != value:
+                parser.error(f"{option_string or '--set'} {name} given twice with different "
+                             f"values: {old_value!r} and {value!r}")
+        if (name, value) not in items:
+            items.append((name, value))
+        setattr(namespace, self.dest, items)
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite number >= 0 (a tolerance, an interval)."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v >= 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
 
 
 def positive_int(text: str) -> int:

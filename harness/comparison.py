@@ -144,7 +144,8 @@ def comparison_dataset(labels: Sequence[str], runs: dict[str, list[RunResult]],
     if all(v is not None for v in nx):
         ds = ds.assign_coords(nx=("dp", np.array([int(v) for v in nx])))
         ds["nx"].attrs["long_name"] = "particles per side"
-    ds["throughput"].attrs.update(units="particle-steps s-1", long_name="throughput")
+    ds["throughput"].attrs.update(units="s-1",
+                                  long_name="throughput in particle-steps per second")
     ds["wall_time"].attrs.update(units="s", long_name="wall time of the run")
     ds["cached"].attrs["long_name"] = "1 when loaded from the run cache instead of run"
     for n in norm_names:

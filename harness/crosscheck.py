@@ -31,7 +31,7 @@ import xarray as xr
 
 from . import storage
 from .cases import get_case
-from .cli_types import assignment, positive_int
+from .cli_types import SetAction, assignment, nonnegative_float, positive_int
 from .errors import SpecError
 from .resolve import make_spec
 from .runner import RunResult, run_spec
@@ -142,6 +142,9 @@ def crosscheck(case: str, backends: str | Sequence[str], steps: int, *,
     """Run ``steps`` steps on each backend and compare with the first (see the module)."""
     if int(steps) < 1:
         raise SpecError(f"'steps' = {steps!r} must be a positive integer")
+    for name, v in (("tol", tol), ("tol32", tol32)):
+        if not (math.isfinite(float(v)) and float(v) >= 0.0):
+            raise SpecError(f"'{name}' = {v!r} must be a finite number >= 0")
     steps = int(steps)
     params = dict(params or {})
     base = make_spec(case, scheme, overrides=params, seed=seed,
@@ -276,11 +279,11 @@ def add_cli_arguments(p) -> None:
     g.add_argument("--dp", type=float, help="particle spacing in metres")
     p.add_argument("--dt", type=float, default=None,
                    help="fixed time step (default: dt_fixed if set, else CFL h / c0)")
-    p.add_argument("--set", dest="params", action="append", type=assignment, default=[],
+    p.add_argument("--set", dest="params", action=SetAction, type=assignment, default=[],
                    metavar="NAME=VALUE", help="override a case or scheme parameter (repeatable)")
-    p.add_argument("--tol", type=float, default=TOL_FLOAT64,
+    p.add_argument("--tol", type=nonnegative_float, default=TOL_FLOAT64,
                    help=f"largest relative difference of a float64 backend ({TOL_FLOAT64:g})")
-    p.add_argument("--tol32", type=float, default=TOL_FLOAT32,
+    p.add_argument("--tol32", type=nonnegative_float, default=TOL_FLOAT32,
                    help=f"largest relative difference of a float32 backend ({TOL_FLOAT32:g})")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT,

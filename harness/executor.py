@@ -28,7 +28,9 @@ Cache and resume
     what is stored and, when a run is missing, raises
     :class:`~harness.errors.MissingRunsError` naming the missing runs (to build a
     table of the finished runs of a sweep still going, or to check that a folder
-    holds a sweep, without starting hours of runs by mistake).
+    holds a sweep, without starting hours of runs by mistake). Each run is computed
+    under a lock on its key (:class:`~harness.runcache.RunLock`), so two sweeps into
+    one folder never compute the same run: the second waits and loads the result.
 
 Running on a Slurm cluster (dask-jobqueue)
     Start a scheduler with workers from Slurm jobs and point ``--dask`` at it; the
@@ -51,7 +53,11 @@ Running on a Slurm cluster (dask-jobqueue)
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import socket
+import sys
+import time
 import traceback
 from concurrent import futures as _cf
 from pathlib import Path
@@ -60,8 +66,9 @@ from typing import Any, Callable, Iterable, Iterator, Protocol, Sequence
 from .cases import get_case
 from .errors import HarnessError, MissingRunsError, SpecError
 from .registry import get_backend
-from .runcache import (COMPLETE_STATUSES, INDEX_DIR, RunKey, Task, as_task, failed_result,
-                       find_cached, run_key, source_fingerprint, store_run, write_index)
+from .runcache import (COMPLETE_STATUSES, INDEX_DIR, RunKey, RunLock, Task, as_task,
+                       failed_result, find_cached, run_key, source_fingerprint, store_run,
+                       write_index)
 from .runner import RunResult, run_spec
 
 __all__ = [
@@ -92,11 +99,63 @@ def execute_task(task: Task, out_dir: str | None = None,
                  progress: Callable[[float, int], None] | None = None) -> RunResult:
     """Run one task (in this process) and store it: what every executor's worker calls.
 
+    With ``out_dir`` the run's key is locked first (:class:`~harness.runcache.RunLock`):
+    when another process (a second sweep into the same folder) is computing the same
+    run, this one waits for it and loads its result instead of computing it again.
     A backend error is already recorded by :func:`~harness.runner.run_spec`; any
     other error of this run (and a worker whose versions differ from the key) is
     recorded as ``failed`` here, so one bad run never stops the others.
     """
     task = task.keyed()
+    if out_dir is None:
+        return _run_task(task, None, progress)
+    claim = _claim(task, out_dir, wait=True)
+    return _finish(task, out_dir, claim, lambda: progress)
+
+
+def _claim(task: Task, out_dir, wait: bool) -> tuple[RunLock, float | None] | None:
+    """Lock ``task``'s key under ``out_dir``: (the lock, when waiting for it began or
+    None); None when another process holds it and ``wait`` is false."""
+    lock = RunLock(out_dir, task.key)
+    if lock.acquire():
+        return lock, None
+    if not wait:
+        return None
+    since = time.time()
+    holder = lock.holder()
+    print(f"sph-harness: {task.spec.case} dp={task.spec.dp:g} on {task.backend} is running "
+          f"elsewhere ({holder or 'another process'}); waiting for its result",
+          file=sys.stderr, flush=True)
+    lock.acquire(blocking=True)
+    return lock, since
+
+
+def _finish(task: Task, out_dir, claim, progress) -> RunResult:
+    """With the key locked: the result another process just stored, else the run."""
+    lock, waited_since = claim
+    try:
+        after = task.stored_after
+        if waited_since is not None:
+            after = waited_since if after is None else min(after, waited_since)
+        if after is not None:
+            res = find_cached(task, out_dir)
+            if res is not None and (after <= 0 or _stored_since(res.path, after)):
+                return res
+        return _run_task(task, out_dir, progress())
+    finally:
+        lock.release()
+
+
+def _stored_since(path, since: float) -> bool:
+    try:  # written atomically: its mtime is when the whole file was there (a coarse
+        # file-system clock can only make it look older: then it is run again)
+        return Path(path).stat().st_mtime >= since
+    except OSError:
+        return False
+
+
+def _run_task(task: Task, out_dir: str | None,
+              progress: Callable[[float, int], None] | None) -> RunResult:
     key = task.key
     try:
         mine = run_key(task.spec, task.backend, key.source)
@@ -116,6 +175,7 @@ def execute_task(task: Task, out_dir: str | None = None,
         return failed_result(task, reason, out_dir, traceback.format_exc())
     res.tree.attrs["run_key"] = key.id
     res.tree.attrs["source_fingerprint"] = key.source
+    res.tree.attrs["computed_by"] = f"{socket.gethostname()} {os.getpid()}"
     if out_dir is not None:
         out = Path(out_dir)
         res.path = store_run(res.tree, task, out)
@@ -155,18 +215,45 @@ class InProcessExecutor(_Closing):
     name = "in-process"
 
     def map(self, tasks, out_dir=None, progress_factory=None):
+        out = None if out_dir is None else str(out_dir)
+        later = []  # runs another process is computing: first do the others
         for task in tasks:
-            progress = progress_factory(task.spec) if progress_factory else None
-            try:
-                yield execute_task(task, None if out_dir is None else str(out_dir), progress)
-            finally:
-                if progress is not None and hasattr(progress, "close"):
-                    progress.close()
+            task = task.keyed()
+            if out is None:
+                yield self._one(task, None, None, progress_factory)
+                continue
+            claim = _claim(task, out, wait=False)
+            if claim is None:
+                later.append(task)
+            else:
+                yield self._one(task, out, claim, progress_factory)
+        for task in later:
+            yield self._one(task, out, _claim(task, out, wait=True), progress_factory)
+
+    @staticmethod
+    def _one(task, out, claim, progress_factory):
+        bars = []
+
+        def progress():
+            if progress_factory:
+                bars.append(progress_factory(task.spec))
+                return bars[-1]
+            return None
+        try:
+            if claim is None:
+                return _run_task(task, None, progress())
+            return _finish(task, out, claim, progress)
+        finally:
+            for bar in bars:
+                if bar is not None and hasattr(bar, "close"):
+                    bar.close()
 
 
 
 #: in a pool worker: whether a run is in progress (what SIGTERM then does)
 _IN_RUN = False
+#: in a pool worker: a SIGTERM already stopped the run (further ones are ignored)
+_STOPPING = False
 
 
 def _worker_init() -> None:  # pragma: no cover - runs in the worker processes
@@ -185,7 +272,11 @@ def _worker_sigterm(signum, frame):  # pragma: no cover - runs in the worker pro
     just ends."""
     import signal
 
-    if _IN_RUN:  # once: a second SIGTERM must not cut the checkpoint being written
+    global _STOPPING
+    if _STOPPING:  # a stop is under way: a second SIGTERM must not cut its save
+        return
+    if _IN_RUN:  # once (the run's loop also holds further signals while it saves)
+        _STOPPING = True
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         raise KeyboardInterrupt
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -384,8 +475,12 @@ def iter_runs(tasks: Iterable, out_dir=None, *, executor: Executor | None = None
         raise SpecError(f"cache must be True, False or 'only', got {cache!r}")
     cached, todo = [], []
     for t in keyed:
+        looked = time.time()
         res = find_cached(t, out_dir) if (cache and out_dir is not None) else None
-        (cached if res is not None else todo).append(res if res is not None else t)
+        if res is not None:
+            cached.append(res)
+        else:  # one that a concurrent sweep stores meanwhile is reused (RunLock)
+            todo.append(dataclasses.replace(t, stored_after=0.0 if cache else looked))
     if cache == "only" and todo:
         raise MissingRunsError(todo, len(keyed), out_dir)
     validate(todo)

@@ -191,7 +191,8 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
 
     dims = ("backend", "scheme", "size")
     meta = {
-        "throughput": ("particle-steps s-1", "N x steps / wall time of the backend's run"),
+        "throughput": ("s-1", "throughput in particle-steps per second: N x steps / wall "
+                              "time of the backend's run"),
         "time_per_step": ("s", "wall time per time step"),
         "time_neighbours": ("s", "per step: cell lists and neighbour table with kernel values"),
         "time_renormalisation": ("s", "per step: B matrix of eq. (4), kernel sums, Laplacian "

@@ -141,7 +141,7 @@ def make_spec(
     probe_interval = _positive("probe_interval", probe_interval, hi=t_end)
     seed = _integer("seed", seed, 0, 2**63 - 1)
 
-    return RunSpec(
+    spec = RunSpec(
         case=case,
         scheme=scheme,
         dp=dp,
@@ -153,6 +153,8 @@ def make_spec(
         seed=int(seed),
         variant=variant or "",
     )
+    case_def.check_size(spec)  # too big for this machine (max_memory_gib): refuse now
+    return spec
 
 
 def all_params(case: str, scheme: str | None = None) -> list[tuple[str, Any]]:

@@ -11,7 +11,8 @@ writers never collide) points to the file. A run counts as done only when its fi
 opens as an sph-harness run whose attributes match the key and whose status is
 ``ok`` or ``diverged`` (:func:`find_cached`) -- never because a file or folder
 exists. A ``failed`` run is recorded in its file but never replaces a completed
-run's file (it goes to ``..._failed.nc`` beside it). The executors that fill the
+run's file (it goes to ``..._failed.nc`` beside it). A run being computed holds a
+lock on its key (:class:`RunLock`) so a concurrent sweep waits for it. The executors that fill the
 cache are in :mod:`harness.executor`.
 """
 
@@ -42,8 +43,10 @@ from .spec import RunSpec
 __all__ = [
     "COMPLETE_STATUSES",
     "INDEX_DIR",
+    "LOCK_DIR",
     "RESULT_SOURCES",
     "RunKey",
+    "RunLock",
     "Task",
     "as_task",
     "expected_path",
@@ -63,6 +66,8 @@ __all__ = [
 #: ``failed`` runs are recorded but retried by the next sweep.
 COMPLETE_STATUSES = ("ok", "diverged")
 INDEX_DIR = ".sph-index"
+#: lock files, one per run key: who is computing that run now (:class:`RunLock`)
+LOCK_DIR = ".sph-locks"
 
 
 # --------------------------------------------------------------------------
@@ -187,11 +192,17 @@ class Task:
     spec: RunSpec
     backend: str = "numba"
     key: RunKey | None = None
+    #: reuse a stored result of this key written after this Unix time (0: any) rather
+    #: than compute it (set by :func:`harness.executor.iter_runs`: a concurrent sweep's
+    #: result); None: only one that another process computed while this one waited
+    #: for the run's :class:`RunLock`
+    stored_after: float | None = None
 
     def keyed(self, source: str = "") -> "Task":
         if self.key is not None:
             return self
-        return Task(self.spec, self.backend, run_key(self.spec, self.backend, source))
+        return Task(self.spec, self.backend, run_key(self.spec, self.backend, source),
+                    self.stored_after)
 
 
 def as_task(t) -> Task:
@@ -291,6 +302,88 @@ def find_cached(task: Task, out_dir) -> RunResult | None:
                 pass
         return res
     return None
+
+
+class RunLock:
+    """An exclusive lock on one run key under a run folder, so two sweeps into the same
+    ``--out`` never compute the same run at once.
+
+    ``<out>/.sph-locks/<key>.lock`` is locked with ``fcntl.flock``: the lock belongs to
+    the open file, so a holder that crashes or is killed releases it at once (the
+    file itself stays, empty of meaning; it is never deleted, which would race with
+    a waiter). The holder writes ``host pid`` into it for the waiter's message. Where
+    there is no ``fcntl`` (Windows) the lock is a no-op.
+    """
+
+    def __init__(self, out_dir, key: RunKey):
+        self.path = Path(out_dir) / LOCK_DIR / f"{key.id}.lock"
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self, blocking: bool = False) -> bool:
+        """Take the lock; False when another process holds it (``blocking``: wait for
+        it; a Ctrl-C while waiting raises KeyboardInterrupt as usual)."""
+        if self._fd is not None:
+            return True
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - no flock here: no locking
+            self._fd = -1
+            return True
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            os.close(fd)
+            return False
+        except BaseException:
+            os.close(fd)
+            raise
+        self._fd = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{_host()} {os.getpid()}\n".encode(), 0)
+        except OSError:
+            pass
+        return True
+
+    def holder(self) -> str:
+        """``host pid`` of the process that holds (or last held) the lock, or ""."""
+        try:
+            return self.path.read_text(encoding="utf-8").strip()
+        except (OSError, UnicodeDecodeError):
+            return ""
+
+    def release(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is None or fd < 0:
+            return
+        try:
+            import fcntl
+
+            fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
+
+    def __enter__(self) -> "RunLock":
+        self.acquire(blocking=True)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def _host() -> str:
+    import socket
+
+    try:
+        return socket.gethostname() or "unknown"
+    except OSError:
+        return "unknown"
 
 
 def store_run(tree: xr.DataTree, task: Task, out_dir: Path) -> Path:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import json
 import math
 import time
 import traceback
@@ -29,7 +30,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 import xarray as xr
 
-from . import checkpoint, metrics, storage
+from . import checkpoint, metrics, schema, storage
 from .cases import get_case
 from .errors import HarnessError
 from .problem import DIVERGED_GROUP, DIVERGED_PREFIX, KIND_NAMES, Problem
@@ -89,6 +90,11 @@ class RunResult:
     @property
     def dataset(self) -> xr.Dataset:
         return self.tree.to_dataset()
+
+
+#: CF standard names of the probe series (the still-water level stands for mean sea level)
+PROBE_STANDARD_NAMES = {"u": "sea_water_x_velocity", "w": "upward_sea_water_velocity",
+                        "eta": "sea_surface_height_above_mean_sea_level"}
 
 
 def _annotate(ds: xr.Dataset) -> None:
@@ -178,10 +184,33 @@ def check_window(window) -> tuple[float, float] | None:
     return start, end
 
 
+def check_norms_setup(spec, window=None) -> None:
+    """Refuse, before it runs, a spec whose reported probe norms could not be taken: its
+    own window ``window_start``..``window_end`` (when no ``window`` replaces it) not
+    reached by ``t_end`` (the norms would be NaN), or what the case's ``check_norms``
+    refuses (the wavemaker: a damping zone over the probe). The API's single runs
+    (:func:`run_spec`) do not check this; the command line, studies, comparisons and
+    nightly suites do."""
+    p = spec.case_params
+    if window is None and "window_start" in p and "window_end" in p:
+        start, end = float(p["window_start"]), float(p["window_end"])
+        if end > spec.t_end + 1e-9:
+            raise HarnessError(f"the norm window {start:g}..{end:g} s (window_start, "
+                               f"window_end) ends after the run's end t_end = "
+                               f"{spec.t_end:g} s, so its norms would be NaN; give a "
+                               "longer --t-end or set window_start/window_end inside it")
+    check = getattr(get_case(spec.case), "check_norms", None)
+    if check is not None:
+        check(spec)
+
+
 def check_window_for(specs, window) -> tuple[float, float] | None:
-    """:func:`check_window`, and that every spec has probe norms and lasts to its end
-    (called before anything runs, so a bad window costs no simulation)."""
+    """:func:`check_window`, that every spec has probe norms and lasts to its end, and
+    :func:`check_norms_setup` (called before anything runs, so a bad window costs no
+    simulation)."""
     window = check_window(window)
+    for spec in specs:
+        check_norms_setup(spec, window)
     if window is None:
         return None
     for spec in specs:
@@ -198,8 +227,10 @@ def rescored(res: RunResult, window) -> RunResult:
     from the stored probe series, without rerunning (the run keeps its own spec and
     file; only ``norms`` changes). A diverged or failed run is returned as it is."""
     spec = res.spec
+    if window is None:
+        return res
     window = check_window_for([spec], window)
-    if window is None or res.status != "ok":
+    if res.status != "ok":
         return res
     start, end = window
     if "probes" not in res.tree.children:
@@ -314,16 +345,21 @@ def prepare(spec: RunSpec, backend: str = "numba", out_dir: str | Path | None = 
             checkpoint_path: str | Path | None = None) -> PreparedRun:
     """Look the backend up and check that it is available and takes ``spec``; find the
     checkpoint path (given, or beside the run file under ``out_dir``) and the state to
-    resume from; build the problem. Raises :class:`HarnessError` before any work."""
+    resume from; check the problem's size against ``max_memory_gib`` and that the output
+    folder can be written; build the problem. Raises :class:`HarnessError` before any
+    work."""
     be = get_backend(backend)
     ok, why = be.available()
     if not ok:
         raise HarnessError(f"backend '{backend}' is not available here: {why}")
     be.check(spec)
+    case = get_case(spec.case)
+    case.check_size(spec)  # a problem too big for this machine: refuse before building it
+    if out_dir is not None:  # an unusable output folder: refuse before computing
+        storage.check_writable(_run_file(out_dir, spec, backend).parent)
     if checkpoint_path is None and out_dir is not None:
         checkpoint_path = checkpoint.path_for(_run_file(out_dir, spec, backend))
     resume = _resume_state(spec, backend, be, resume_from, checkpoint_path)
-    case = get_case(spec.case)
     problem: Problem = case.build(spec)
     problem.resume = resume
     return PreparedRun(spec, backend, be, case, problem,
@@ -343,6 +379,8 @@ def _attach_checkpointer(prep: PreparedRun, every: float) -> None:
     spec, backend, version = prep.spec, prep.backend, prep.be.version
 
     def save(state, _path=prep.checkpoint_path):
+        state.segments = _segments(prep, float(state.t), float(state.wall_time),
+                                   checkpoint.segment)
         _path.parent.mkdir(parents=True, exist_ok=True)
         checkpoint.write(_path, state, spec, backend, version)
     prep.problem.checkpoint = checkpoint.Checkpointer(save, float(every))
@@ -361,7 +399,14 @@ def execute(prep: PreparedRun, progress: Callable[[float, int], None] | None = N
     t0 = time.perf_counter()
     try:
         ds = prep.be.run(problem)
+        # a malformed result is the backend's bug, recorded as failed (not a refusal);
+        # non-finite snapshots are left to assemble, which makes the run diverged
+        schema.validate_result(ds, problem, require_finite=False)
         status, reason = str(ds.attrs.get("status", "ok")), str(ds.attrs.get("reason", ""))
+    except schema.SchemaError as exc:
+        ds = xr.Dataset(coords={"snapshot_time": np.zeros(0), "particle": np.arange(problem.n)})
+        ds["kind"] = (("particle",), problem.kind)
+        status, reason = "failed", str(exc)
     except HarnessError:
         raise
     except Exception as exc:  # a backend bug must not lose the study
@@ -396,6 +441,9 @@ def assemble(prep: PreparedRun, done: ExecutedRun,
     if probe_vars:
         probes = case.probe_dataset(spec, prep.problem, ds)
         _annotate(probes)
+        for name, std in PROBE_STANDARD_NAMES.items():
+            if name in probes:
+                probes[name].attrs.setdefault("standard_name", std)
         children["probes"] = xr.DataTree(probes)
         attrs.update(case.probe_norms(spec, probes))
     snaps.attrs = attrs
@@ -410,6 +458,20 @@ def assemble(prep: PreparedRun, done: ExecutedRun,
     if ckpt is not None and ckpt.exists():
         ckpt.unlink()  # the run file now holds everything it held
     return RunResult(spec, prep.backend, tree, path, status, reason, final_norms(tree))
+
+
+def _segments(prep: PreparedRun, t_end: float, wall_total: float, make, host: str = "",
+              started: str = "", ended: str = "") -> list[dict]:
+    """The run's pieces so far: the resumed state's, then this process's (from the resumed
+    time, or 0, to ``t_end``; ``wall_total`` less the wall time before it)."""
+    import socket
+
+    resume = getattr(prep.problem, "resume", None)
+    before = list(getattr(resume, "segments", None) or []) if resume is not None else []
+    t0 = float(resume.t) if resume is not None else 0.0
+    wall0 = float(resume.wall_time) if resume is not None else 0.0
+    return before + [make(t0, t_end, max(wall_total - wall0, 0.0),
+                          host or socket.gethostname(), started, ended)]
 
 
 def run_attrs(prep: PreparedRun, done: ExecutedRun, status: str, reason: str) -> dict:
@@ -454,6 +516,11 @@ def run_attrs(prep: PreparedRun, done: ExecutedRun, status: str, reason: str) ->
         **{k: v for k, v in ds.attrs.items() if k not in ("status", "reason", "steps")},
         **done.provenance.as_attrs(),
     }
+    t_reached = float(attrs.get("t_reached", spec.t_end))
+    segments = _segments(prep, t_reached, float(attrs["wall_time_total"]), checkpoint.segment,
+                         done.provenance.host, done.started.isoformat(), done.ended.isoformat())
+    attrs["segments"] = json.dumps(segments)
+    attrs["n_segments"] = len(segments)
     nx = prep.case.nx_of(spec.case_params, spec.dp)
     if nx is not None:
         attrs["nx"] = nx

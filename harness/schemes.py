@@ -69,12 +69,16 @@ _COMMON = (
     Param("sort_every", 10, "1", "numba_parallel re-sorts the particles by cell every this "
           "many steps for memory locality (0: never); results do not depend on it beyond "
           "round-off", kind="int", lo=0, hi=10**9),
+    Param("max_memory_gib", 0.0, "GiB", "a spec whose particles would need more memory "
+          "than this (estimated from dp before they are built) is refused; 0 takes 80 % "
+          "of this machine's memory", lo=0.0, hi=1e9),
 )
 
 #: Parameters added after run hashes were in use. At these values a parameter is left out
 #: of RunSpec.to_dict (hence of spec_json and of content_hash), so every spec written
 #: before they existed keeps its hash and its cached runs; RunSpec.from_json fills them in.
-EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10}
+EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
+                      "max_memory_gib": 0.0}
 
 # Eq. (19)'s free-surface criteria, all four required at once. Readings (checked on
 # a still lattice with walls at coefh 0.85, 0.866 and 1.2, and on lattices perturbed by

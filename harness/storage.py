@@ -21,6 +21,7 @@ netCDF, truncated, not a harness result, wrong kind, too new) is a
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import json
 import math
 import numbers
@@ -42,8 +43,14 @@ __all__ = [
     "SCHEMA_ATTR",
     "KINDS",
     "netcdf_attrs",
+    "cf_conform",
+    "history_line",
+    "TIME_UNITS",
     "write_atomic",
     "write_bytes_atomic",
+    "check_writable",
+    "write_error",
+    "os_reason",
     "write_result",
     "write_run",
     "write_study",
@@ -222,16 +229,93 @@ def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
+def os_reason(exc: BaseException) -> str:
+    """The OS's words for an :class:`OSError` (``No space left on device``), else the
+    exception's one-line text."""
+    if isinstance(exc, OSError) and exc.errno is not None:
+        return exc.strerror or os.strerror(exc.errno)
+    return _one_line(exc) or type(exc).__name__
+
+
+def _free_bytes(directory: Path) -> int | None:
+    try:
+        st = os.statvfs(directory)
+    except (OSError, AttributeError):
+        return None
+    return int(st.f_bavail) * int(st.f_frsize)
+
+
+def write_error(target: Path, exc: BaseException, needed: int = 0) -> StorageError:
+    """One-line :class:`StorageError` for a failed write of ``target``: the OS reason,
+    or, for a library that hides errno (netCDF: ``NetCDF: HDF error``), "No space left
+    on device" when the folder has less free space than ``needed`` bytes (or none)."""
+    if not (isinstance(exc, OSError) and exc.errno is not None):
+        free = _free_bytes(target.parent)
+        if free is not None and (free == 0 or free < needed):
+            return StorageError(f"cannot write {target}: {os.strerror(errno.ENOSPC)}")
+    return StorageError(f"cannot write {target}: {os_reason(exc)}")
+
+
+def _make_dir(target: Path) -> None:
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StorageError(f"cannot write {target}: cannot create the folder "
+                           f"{target.parent} ({os_reason(exc)})") from exc
+
+
+def check_writable(directory: str | os.PathLike[str], *, create: bool = True) -> Path:
+    """Prove that ``directory`` can be written (a small temporary file is written,
+    flushed and removed), so a run refuses an unusable output folder before any
+    computing; ``create`` makes the folder first, otherwise a folder that does not exist
+    yet is judged by the nearest one above it that does. Raises a one-line
+    :class:`StorageError`."""
+    wanted = Path(directory)
+    folder = wanted
+    if create:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StorageError(f"cannot write to {wanted}: {os_reason(exc)}") from exc
+    else:
+        while not folder.exists() and folder.parent != folder:
+            folder = folder.parent
+    if not folder.is_dir():
+        raise StorageError(f"cannot write to {wanted}: {os.strerror(errno.ENOTDIR)}")
+    tmp = None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".sph-harness-probe.", suffix=".tmp", dir=folder)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(b"\0" * 4096)
+            fh.flush()
+            os.fsync(fh.fileno())
+        if _free_bytes(folder) == 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    except OSError as exc:
+        raise StorageError(f"cannot write to {wanted}: {os_reason(exc)}") from exc
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+    return wanted
+
+
 def write_bytes_atomic(path: str | os.PathLike[str], data: bytes | str, *,
                        fsync: bool = True) -> Path:
     """Write ``data`` (bytes, or text as UTF-8) to ``path`` through a unique temporary
     file in the same folder and a rename: a reader or a concurrent writer never sees
-    a partial file, and a failure leaves neither a partial target nor a temporary."""
+    a partial file, and a failure leaves neither a partial target nor a temporary.
+    An OS failure is a one-line :class:`StorageError` naming ``path`` and the reason."""
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
+    _make_dir(target)
     if isinstance(data, str):
         data = data.encode("utf-8")
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as exc:
+        raise write_error(target, exc, len(data)) from exc
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -240,11 +324,13 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes | str, *,
                 os.fsync(fh.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(exc, OSError):
+            raise write_error(target, exc, len(data)) from exc
         raise
     return target
 
@@ -265,22 +351,29 @@ def write_atomic(obj: xr.Dataset | xr.DataTree, path: str | os.PathLike[str]) ->
             f"got {type(obj).__name__}"
         )
     target = Path(path)
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(
-            f"cannot write {target}: cannot create directory {target.parent} ({_one_line(exc)})"
-        ) from exc
+    _make_dir(target)
     try:
         mode = target.stat().st_mode & 0o777
     except OSError:
         mode = 0o666 & ~_umask()
 
-    fd, tmp_name = tempfile.mkstemp(suffix=".tmp", prefix=f".{target.name}.", dir=target.parent)
+    # a file that cannot fit is refused before netCDF opens it: on a full disk the
+    # library reports only "NetCDF: HDF error" and keeps the half-written file open
+    needed = _nbytes(obj)
+    free = _free_bytes(target.parent)
+    if free is not None and free < needed:
+        raise StorageError(f"cannot write {target}: {os.strerror(errno.ENOSPC)} "
+                           f"(needs about {needed:,} bytes, {free:,} free)")
+    try:
+        fd, tmp_name = tempfile.mkstemp(suffix=".tmp", prefix=f".{target.name}.",
+                                        dir=target.parent)
+    except OSError as exc:
+        raise write_error(target, exc, needed) from exc
     os.close(fd)
     tmp = Path(tmp_name)
     try:
-        obj.to_netcdf(tmp, mode="w", engine=_ENGINE)
+        obj.to_netcdf(tmp, mode="w", engine=_ENGINE,
+                      unlimited_dims=_unlimited_dims(obj))
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.chmod(tmp, mode)
@@ -292,6 +385,9 @@ def write_atomic(obj: xr.Dataset | xr.DataTree, path: str | os.PathLike[str]) ->
             pass
         except OSError:
             pass
+        if isinstance(exc, OSError) or (isinstance(exc, RuntimeError)
+                                        and "NetCDF" in str(exc)):
+            raise write_error(target, exc, needed) from exc
         if isinstance(exc, Exception) and not isinstance(exc, StorageError):
             raise StorageError(
                 f"cannot write {target}: {type(exc).__name__}: {_one_line(exc)}"
@@ -301,11 +397,126 @@ def write_atomic(obj: xr.Dataset | xr.DataTree, path: str | os.PathLike[str]) ->
     return target
 
 
+def _nbytes(obj: xr.Dataset | xr.DataTree) -> int:
+    """About how many bytes ``obj`` takes in a file (its arrays)."""
+    try:
+        if isinstance(obj, xr.DataTree):
+            return int(sum(node.to_dataset(inherit=False).nbytes for node in obj.subtree))
+        return int(obj.nbytes)
+    except Exception:  # noqa: BLE001 - only a hint for the error message
+        return 0
+
+
 def _sanitized_dataset(ds: xr.Dataset) -> xr.Dataset:
     out = ds.copy(deep=False)  # new Variable objects, attrs dicts copied
     out.attrs = netcdf_attrs(ds.attrs)
     for var in out.variables.values():
         var.attrs = netcdf_attrs(var.attrs)
+    return out
+
+
+#: CF version the files follow (checked with the IOOS compliance checker, cf:1.8)
+CF_CONVENTIONS = "CF-1.8"
+#: units of the simulation-time coordinates ``time`` and ``snapshot_time``: seconds
+#: of simulated time from the start of the run. CF wants a reference date on a time
+#: coordinate; this one is nominal. Read with ``decode_times=False`` (as
+#: :func:`open_result` does) to get the plain seconds back.
+TIME_UNITS = "seconds since 1970-01-01 00:00:00"
+TIME_CALENDAR = "proleptic_gregorian"
+TIME_COORDS = ("time", "snapshot_time")
+_INT32 = np.iinfo(np.int32)
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat().replace(
+        "+00:00", "Z")
+
+
+def history_line(now: str | None = None) -> str:
+    """``"<UTC time>: <command line>"``, the line a write adds to ``history``."""
+    import shlex
+    import sys
+
+    argv = [str(a) for a in sys.argv] or ["python"]
+    argv[0] = os.path.basename(argv[0]) or argv[0]
+    return f"{now or _utc_now()}: {shlex.join(argv)}"
+
+
+def _as_int32(var: xr.Variable) -> xr.Variable:
+    """*var* as int32 when it is a (u)int64 variable whose values fit; else *var*."""
+    if var.dtype.kind not in "iu" or var.dtype.itemsize < 8:
+        return var
+    data = np.asarray(var.values)
+    if data.size and (int(data.min()) < _INT32.min or int(data.max()) > _INT32.max):
+        return var
+    out = var.copy(deep=False, data=data.astype(np.int32))
+    out.encoding = {k: v for k, v in var.encoding.items() if k not in ("dtype", "_FillValue")}
+    return out
+
+
+def _time_dims(ds: xr.Dataset) -> list[str]:
+    return [d for d in TIME_COORDS if d in ds.dims and d in ds.variables
+            and ds.variables[d].attrs.get("standard_name") == "time"]
+
+
+def _unlimited_dims(obj: xr.Dataset | xr.DataTree) -> Any:
+    """The simulation-time dimensions, written as unlimited (record) dimensions: CF
+    then takes the other dimensions' place left of them as intended (a per-group
+    mapping for a DataTree, as its ``to_netcdf`` wants)."""
+    if isinstance(obj, xr.DataTree):
+        return {node.path: _time_dims(node.to_dataset(inherit=False)) for node in obj.subtree}
+    return _time_dims(obj) if isinstance(obj, xr.Dataset) else None
+
+
+def cf_conform(ds: xr.Dataset, kind: str, *, group: str | None = None,
+               parent: Mapping[str, Any] | None = None) -> xr.Dataset:
+    """*ds* made to pass the CF-1.8 checks (``docs/reports.md``, "File conventions").
+
+    Globals: ``Conventions``, ``title``, ``date_created`` (kept when present),
+    ``history`` (this write's UTC time and command line appended); a child *group*
+    takes them from its *parent* so that it is a valid file on its own. Variables:
+    int64 -> int32 (where the values fit), ``flag_values``/``flag_masks`` in the
+    variable's type, a ``long_name`` where there is none, no ``_FillValue`` on the
+    coordinate variables; ``time`` and ``snapshot_time`` get :data:`TIME_UNITS`,
+    ``standard_name = "time"`` and ``axis = "T"``.
+    """
+    out = ds.copy(deep=False)
+    for name in list(out.variables):
+        var = out.variables[name]
+        new = _as_int32(var)
+        if new is not var:
+            if name in out.coords:
+                out = out.assign_coords({name: new})
+            else:
+                out[name] = new
+    for name, var in out.variables.items():
+        attrs = var.attrs
+        for key in ("flag_values", "flag_masks"):
+            if key in attrs and var.dtype.kind in "iu":
+                attrs[key] = np.asarray(attrs[key]).astype(var.dtype)
+        if "long_name" not in attrs and "standard_name" not in attrs:
+            attrs["long_name"] = str(name).replace("_", " ")
+        is_coord = name in out.dims and var.dims == (name,)
+        if is_coord:
+            var.encoding["_FillValue"] = None
+        if (is_coord and name in TIME_COORDS and var.dtype.kind in "fiu"
+                and attrs.get("units", "s") in ("s", TIME_UNITS)):
+            attrs.update(units=TIME_UNITS, calendar=TIME_CALENDAR, standard_name="time",
+                         axis="T")
+    attrs = out.attrs
+    src = dict(parent) if parent is not None else attrs
+    now = _utc_now()
+    attrs.setdefault("Conventions", src.get("Conventions", CF_CONVENTIONS))
+    if "CF-" not in str(attrs["Conventions"]):
+        attrs["Conventions"] = f"{attrs['Conventions']} {CF_CONVENTIONS}".strip()
+    title = src.get("title") or f"sph-harness {kind} file"
+    attrs.setdefault("title", f"{title}: group {group}" if group else title)
+    attrs.setdefault("date_created", src.get("date_created", now))
+    if parent is not None:
+        attrs["history"] = str(parent.get("history", ""))
+    else:
+        old = str(attrs.get("history", "") or "").rstrip("\n")
+        attrs["history"] = f"{old}\n{history_line(now)}" if old else history_line(now)
     return out
 
 
@@ -317,19 +528,26 @@ def _stamp(attrs: Mapping[str, Any], kind: str) -> dict[str, Any]:
 
 
 def _prepare(obj: xr.Dataset | xr.DataTree, kind: str) -> xr.Dataset | xr.DataTree:
-    """A sanitized, kind-stamped copy of *obj*; *obj* itself is not modified."""
+    """A sanitized, kind-stamped, CF-conforming copy of *obj* (see
+    :func:`cf_conform`); *obj* itself is not modified."""
     if isinstance(obj, xr.DataTree):
         nodes: dict[str, xr.Dataset] = {}
+        root_attrs: dict[str, Any] = {}
         for node in obj.subtree:
             ds = _sanitized_dataset(node.to_dataset(inherit=False))
             if node is obj:
                 ds.attrs = _stamp(ds.attrs, kind)
+                ds = cf_conform(ds, kind)
+                root_attrs = ds.attrs
+            else:
+                group = node.relative_to(obj)
+                ds = cf_conform(ds, kind, group=group, parent=root_attrs)
             nodes["/" if node is obj else node.relative_to(obj)] = ds
         return xr.DataTree.from_dict(nodes, name=obj.name)
     if isinstance(obj, xr.Dataset):
         ds = _sanitized_dataset(obj)
         ds.attrs = _stamp(ds.attrs, kind)
-        return ds
+        return cf_conform(ds, kind)
     raise StorageError(
         f"cannot write a {kind} file: expected an xarray.Dataset or xarray.DataTree, "
         f"got {type(obj).__name__}"
@@ -472,10 +690,12 @@ def open_result(
 
     try:
         if actual in TREE_KINDS:
-            with xr.open_datatree(p, engine=_ENGINE, decode_timedelta=False) as tree:
+            with xr.open_datatree(p, engine=_ENGINE, decode_timedelta=False,
+                                 decode_times=False) as tree:
                 tree.load()
             return tree
-        with xr.open_dataset(p, engine=_ENGINE, decode_timedelta=False) as ds:
+        with xr.open_dataset(p, engine=_ENGINE, decode_timedelta=False,
+                             decode_times=False) as ds:
             ds.load()
         return ds
     except Exception as exc:

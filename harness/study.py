@@ -95,7 +95,8 @@ def study_dataset(runs: Sequence[RunResult], norm_names: Sequence[str]) -> xr.Da
         data[n] = (("dp",), v)
     ds = xr.Dataset(data, coords={"dp": dp})
     ds["dp"].attrs.update(units="m", long_name="initial particle spacing")
-    ds["throughput"].attrs.update(units="particle-steps s-1", long_name="throughput")
+    ds["throughput"].attrs.update(units="s-1",
+                                  long_name="throughput in particle-steps per second")
     ds["wall_time"].attrs.update(units="s", long_name="wall time of the run")
     for n in norm_names:
         if n in VARIABLE_META:

@@ -35,10 +35,27 @@ def spec_sweep(case: str, scheme: str | None, variant: str | None, *, nx=None, d
         values = [None]
     elif not isinstance(values, (list, tuple)):
         values = [values]
+    seen = set()
+    for v in values:
+        if v is None:
+            continue
+        try:
+            k = float(v)
+        except (TypeError, ValueError):
+            continue  # make_spec names the bad value
+        if k in seen:
+            raise SpecError(f"resolution '{key}' = {v!r} is given twice in "
+                            f"{', '.join(f'{x!r}' for x in values)}; each resolution once")
+        seen.add(k)
     out = []
     for v in values:
         kw = {key: v} if v is not None else {}
         out.append(make_spec(case, scheme or "auto", t_end=t_end, overrides=params or {},
                              variant=variant, seed=seed, n_snapshots=n_snapshots,
                              output_times=output_times, **kw))
+    dps = [s.dp for s in out]
+    for i, d in enumerate(dps):
+        if d in dps[:i]:
+            raise SpecError(f"resolutions {values[dps.index(d)]!r} and {values[i]!r} of "
+                            f"'{key}' give the same dp = {d:g}; each resolution once")
     return out

@@ -32,7 +32,9 @@ from .dispersion import wavenumber
 __all__ = [
     "StokesWave2",
     "StokesValidity",
+    "MICHE_COEFFICIENT",
     "URSELL_LIMIT",
+    "miche_limit",
     "ursell_number",
     "validity",
     "second_order_eta_coefficient",
@@ -41,6 +43,15 @@ __all__ = [
 #: Ursell number above which second-order Stokes theory develops a secondary
 #: crest (the second harmonic exceeds a quarter of the first): 8 pi^2 / 3.
 URSELL_LIMIT = 8.0 * np.pi**2 / 3.0
+
+
+#: Miche's breaking criterion: a wave breaks when H / L > 0.142 tanh(kd).
+MICHE_COEFFICIENT = 0.142
+
+
+def miche_limit(kd):
+    """Largest steepness H / L of a wave that does not break, 0.142 tanh(kd) (Miche 1944)."""
+    return MICHE_COEFFICIENT * np.tanh(np.asarray(kd, float))
 
 
 def _one_minus_q(kd: float) -> float:
@@ -66,24 +77,40 @@ def ursell_number(height, wavelength, depth):
 
 @dataclass(frozen=True)
 class StokesValidity:
-    """Outcome of the Ursell-number check of second-order Stokes theory."""
+    """Outcome of the checks of second-order Stokes theory: the Ursell number (no
+    secondary crest) and Miche's breaking limit of the steepness; ``valid`` is both."""
 
     ursell: float
     limit: float
     valid: bool
     message: str
+    steepness: float = float("nan")
+    steepness_limit: float = float("nan")
+    ursell_ok: bool = True
+    steepness_ok: bool = True
 
 
 def validity(height: float, wavelength: float, depth: float) -> StokesValidity:
-    """Check U_r = H L^2 / d^3 < 8 pi^2 / 3 (no secondary crest; Dean & Dalrymple 1991, ch. 11)."""
+    """Check U_r = H L^2 / d^3 < 8 pi^2 / 3 (no secondary crest; Dean & Dalrymple 1991,
+    ch. 11) and H / L <= 0.142 tanh(kd) (Miche's breaking limit), kd = 2 pi d / L."""
     ur = float(ursell_number(height, wavelength, depth))
-    ok = ur < URSELL_LIMIT
-    if ok:
+    ur_ok = ur < URSELL_LIMIT
+    steep = float(height) / float(wavelength)
+    kd = 2.0 * np.pi * float(depth) / float(wavelength)
+    steep_lim = float(miche_limit(kd))
+    steep_ok = steep <= steep_lim
+    if ur_ok:
         msg = f"Ursell number {ur:.4g} below {URSELL_LIMIT:.4g}: second-order Stokes theory applies"
     else:
         msg = (f"Ursell number {ur:.4g} not below {URSELL_LIMIT:.4g}: second-order Stokes theory "
                "gives a secondary crest; use cnoidal or stream-function theory")
-    return StokesValidity(ursell=ur, limit=float(URSELL_LIMIT), valid=ok, message=msg)
+    if steep_ok:
+        msg += f"; steepness H/L {steep:.4g} within the Miche limit {steep_lim:.4g}"
+    else:
+        msg += f"; steepness H/L {steep:.4g} above the Miche limit {steep_lim:.4g}: the wave breaks"
+    return StokesValidity(ursell=ur, limit=float(URSELL_LIMIT), valid=ur_ok and steep_ok,
+                          message=msg, steepness=steep, steepness_limit=steep_lim,
+                          ursell_ok=ur_ok, steepness_ok=steep_ok)
 
 
 @dataclass(frozen=True)
@@ -154,7 +181,7 @@ class StokesWave2:
         return float(ursell_number(self.height, self.wavelength, self.depth))
 
     def validity(self) -> StokesValidity:
-        """Ursell-number check of this wave (see :func:`validity`)."""
+        """Ursell-number and breaking check of this wave (see :func:`validity`)."""
         return validity(self.height, self.wavelength, self.depth)
 
     # --- fields ------------------------------------------------------------

@@ -149,7 +149,8 @@ def test_a_broken_own_checkpoint_is_ignored_with_a_warning(tmp_path):
 
 def test_cli_extends_a_run_and_rejects_a_mismatch(tmp_path, capsys):
     base = ["run", "wavemaker", "--variant", "case4", "--dp", "0.1", "--set", "flume_length=2",
-            "--set", "probe_x=1", "--out", str(tmp_path), "--quiet"]
+            "--set", "probe_x=1", "--set", "damping_length=0.6", "--set", "window_start=0",
+            "--set", "window_end=0.1", "--out", str(tmp_path), "--quiet"]
     assert main(base + ["--t-end", "0.1"]) == 0
     (first,) = tmp_path.glob("*.nc")
     assert main(base + ["--t-end", "0.2", "--resume-from", str(first)]) == 0

@@ -126,7 +126,7 @@ def test_run_writes_a_complete_run_file(capsys, tmp_path):
     assert path.parent == tmp_path / "tmp"
     spec = make_spec("taylor_green", "standard", nx=16, t_end=0.02)
     assert spec.content_hash() in path.name
-    with xr.open_dataset(path) as ds:
+    with xr.open_dataset(path, decode_times=False) as ds:
         for name in SIMULATED:
             assert name in ds, name
             assert ds[name].dims == ("snapshot_time", "particle")

@@ -449,7 +449,8 @@ NOT_RESULT_SOURCES = {
     "harness/cli_types.py", "harness/comparison.py", "harness/console.py",
     "harness/crosscheck.py", "harness/errors.py", "harness/executor.py",
     "harness/figures.py", "harness/perf.py", "harness/provenance.py",
-    "harness/registry.py", "harness/runcache.py", "harness/study.py", "harness/sweep.py",
+    "harness/registry.py", "harness/runcache.py", "harness/schema.py", "harness/study.py",
+    "harness/sweep.py",
 }
 NOT_RESULT_FOLDERS = ("harness/nightly/", "harness/report/")
 

@@ -198,7 +198,7 @@ def test_unstable_run_is_recorded_as_diverged(scheme, tmp_path):
     res = run_spec(spec, out_dir=tmp_path)
     assert res.status == "diverged"
     assert res.reason
-    ds = xr.open_dataset(res.path)
+    ds = xr.open_dataset(res.path, decode_times=False)
     try:
         assert ds.attrs["status"] == "diverged"
         assert ds.attrs["reason"] == res.reason

@@ -207,7 +207,7 @@ def test_run_round_trip(tmp_path):
     # units and long names
     assert back["x"].attrs["units"] == "m"
     assert back["x"].attrs["long_name"] == "horizontal particle position"
-    assert back["snapshot_time"].attrs["units"] == "s"
+    assert back["snapshot_time"].attrs["units"] == storage.TIME_UNITS  # CF: with a reference
     assert back["probes/u"].attrs["units"] == "m s-1"
     assert back["probes/u"].attrs["long_name"] == "horizontal velocity at probe"
     assert back["kind"].attrs["flag_values"].tolist() == [0, 1, 2]

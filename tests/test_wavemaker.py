@@ -524,15 +524,18 @@ def test_a_particle_leaving_the_domain_is_a_recorded_failure():
 def test_cli_run_writes_probes_against_stokes(tmp_path, capsys):
     from harness.cli import main
 
+    # a window inside the short run and a damping zone clear of the probe (else refused)
     rc = main(["run", "wavemaker", "--dp", "0.1", "--t-end", "0.3", "--set", "flume_length=3",
-               "--set", "probe_x=1.5", "--out", str(tmp_path), "--quiet", "--json"])
+               "--set", "probe_x=1.5", "--set", "damping_length=1.2", "--set",
+               "window_start=0", "--set", "window_end=0.3", "--out", str(tmp_path), "--quiet",
+               "--json"])
     out = capsys.readouterr().out
     assert rc == 0, out
     import json
 
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["status"] == "ok"
-    tree = xr.open_datatree(summary["run_file"])
+    tree = xr.open_datatree(summary["run_file"], decode_times=False)
     pr = tree["probes"].to_dataset()
     for name in ("u", "w", "eta", "u_ref", "w_ref", "eta_ref"):
         assert pr[name].dims == ("time", "probe"), name

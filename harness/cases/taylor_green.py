@@ -67,6 +67,10 @@ class TaylorGreenCase(Case):
                 f"of at least 8 cells (got {nx:.6g})"
             )
 
+    def estimate_particles(self, spec: RunSpec) -> int:
+        nx = spec.case_params["length"] / spec.dp
+        return int(min(round(nx), 2**62)) ** 2
+
     def build(self, spec: RunSpec) -> Problem:
         p = spec.case_params
         sp = spec.scheme_params

@@ -48,6 +48,16 @@ Damping
     x - x1, which would damp most where the zone starts and not at all at the wall
     (``docs/conventions.md``, "Damping zone").
 
+Validity
+    A wave steeper than Miche's breaking limit (H/L > 0.142 tanh(kd)) or with an
+    Ursell number H L^2/d^3 not below 8 pi^2/3 (second-order Stokes theory gives a
+    secondary crest) is refused unless ``allow_invalid_wave`` is true; the run records
+    ``steepness``, ``steepness_limit``, ``ursell``, ``ursell_limit``, which hold
+    (``steepness_valid``, ``ursell_valid``, ``stokes_valid`` both) and
+    ``wave_validity_overridden``. Before a run whose norms are reported (the command
+    line, ``verify``, ``compare``, nightly suites) a damping zone starting within 2h of
+    the probe is refused (:meth:`WavemakerCase.check_norms`).
+
 Probes and reference
     A velocity probe at (probe_x, probe_z) (Shepard-normalised kernel interpolation
     of the fluid particles, NaN with a flag where the support is too thin) and a
@@ -82,6 +92,7 @@ import numpy as np
 import xarray as xr
 
 from references import StokesWave2, paddle_amplitudes, stroke, validity, wavenumber
+from references.stokes import MICHE_COEFFICIENT
 
 from ..errors import SpecError
 from ..params import Param, table
@@ -112,6 +123,23 @@ def damping_length(p: Mapping[str, Any]) -> float:
         return float(p["damping_length"])
     wl = 2.0 * math.pi / wavenumber(p["period"], p["depth"], p["gravity"])
     return min(wl, 0.5 * p["flume_length"])
+
+
+def check_wave(p: Mapping[str, Any]) -> None:
+    """Refuse a wave that breaks (Miche) or lies outside second-order Stokes theory
+    (Ursell), naming the number and its limit."""
+    h, t, d = p["wave_height"], p["period"], p["depth"]
+    wl = 2.0 * math.pi / wavenumber(t, d, p["gravity"])
+    v = validity(h, wl, d)
+    where = f"at H = {h:g} m, d = {d:g} m, T = {t:g} s"
+    hint = "set allow_invalid_wave=true to run it anyway"
+    if not v.steepness_ok:
+        raise SpecError(f"H/L = {v.steepness:.3g} exceeds the Miche breaking limit "
+                        f"{MICHE_COEFFICIENT:g} tanh(kd) = {v.steepness_limit:.3g} {where}; "
+                        f"{hint}")
+    if not v.ursell_ok:
+        raise SpecError(f"Ursell number H L^2/d^3 = {v.ursell:.3g} exceeds the second-order "
+                        f"Stokes limit 8 pi^2/3 = {v.limit:.3g} {where}; {hint}")
 
 
 def piston_height(p: Mapping[str, Any]) -> float:
@@ -158,6 +186,9 @@ class WavemakerCase(Case):
               lo=0.0, hi=1e4),
         Param("window_end", 15.0, "s", "end of the settled window of the error norms",
               lo=0.0, hi=1e4, lo_open=True),
+        Param("allow_invalid_wave", False, "", "true runs a wave that breaks (H/L above "
+              "Miche's 0.142 tanh(kd)) or lies outside second-order Stokes theory (Ursell "
+              "number above 8 pi^2/3); the run file records the override", kind="bool"),
     ))
     # DualSPHysics's standard setup (SS): artificial viscosity, Fourtakas density diffusion
     scheme_defaults = {"viscosity": "artificial", "ddt": "fourtakas"}
@@ -196,8 +227,43 @@ class WavemakerCase(Case):
         if piston_height(p) <= d:
             raise SpecError(f"parameter 'piston_height' = {piston_height(p):g} must exceed "
                             f"depth = {d:g}")
+        if p["piston_enabled"] and not p["allow_invalid_wave"]:
+            check_wave(p)
+
+    def check_norms(self, spec: RunSpec) -> None:
+        """Refuse (before a run whose norms are reported) a damping zone that starts
+        within one kernel support 2h of the probe: it would damp the wave measured."""
+        p = spec.case_params
+        if not p["damping_lambda"] > 0.0:
+            return
+        x0 = p["flume_length"] - damping_length(p)
+        support = 2.0 * spec.scheme_params["coefh"] * math.sqrt(2.0) * spec.dp
+        if x0 <= p["probe_x"] + support:
+            raise SpecError(f"the damping zone starts at x0 = {x0:g} m, within one kernel "
+                            f"support (2h = {support:.3g} m) of the probe at probe_x = "
+                            f"{p['probe_x']:g} m; shorten damping_length, lengthen "
+                            "flume_length or move the probe")
 
     # -- particles ------------------------------------------------------------
+    def estimate_particles(self, spec: RunSpec) -> int:
+        """Fluid nx x nz, the bed under the flume and the piston's travel, the piston and
+        the right wall (the counts :meth:`build` makes, without allocating them)."""
+        p, dp = spec.case_params, spec.dp
+        length, d = p["flume_length"], p["depth"]
+        nx, nz = round(length / dp), round(d / dp)
+        if nx < 1 or nz < 1:
+            return 0
+        h = spec.scheme_params["coefh"] * math.sqrt(2.0) * dp
+        nl = int(p["boundary_layers"]) or int(math.ceil(2.0 * h / dp)) + 1
+        nzw = math.ceil(piston_height(p) / (d / nz))
+        travel = 0.0
+        if p["piston_enabled"]:
+            a1, a2 = paddle_amplitudes(p["wave_height"], p["period"], d, int(p["wave_order"]),
+                                       p["gravity"])
+            travel = abs(a1) + abs(a2)
+        left = nl + math.ceil(travel / (length / nx)) + nl
+        return int(nx * nz + (left + nx + nl) * nl + 2 * nl * nzw)
+
     def build(self, spec: RunSpec) -> Problem:
         p, sp, dp = spec.case_params, spec.scheme_params, spec.dp
         length, d, g, rho0 = p["flume_length"], p["depth"], p["gravity"], p["rho0"]
@@ -277,8 +343,15 @@ class WavemakerCase(Case):
             "damping_form": "DualSPHysics: v *= max(0, 1 - dt lam ((x - x0)/(x1 - x0))^2)",
             "ursell": val.ursell,
             "ursell_limit": val.limit,
+            "ursell_valid": int(val.ursell_ok),
+            "steepness": val.steepness,
+            "steepness_limit": val.steepness_limit,
+            "steepness_valid": int(val.steepness_ok),
             "stokes_valid": int(val.valid),
             "stokes_validity": val.message,
+            "allow_invalid_wave": int(bool(p["allow_invalid_wave"])),
+            "wave_validity_overridden": int(bool(p["allow_invalid_wave"]) and not val.valid
+                                            and bool(p["piston_enabled"])),
             "probe_x": p["probe_x"],
             "probe_z": p["probe_z"],
             "z_convention": Z_CONVENTION,

@@ -47,6 +47,7 @@ from pathlib import Path
 from ..cases import get_case
 from ..comparison import build_specs, resolve_variants
 from ..errors import HarnessError
+from ..runner import check_norms_setup
 from ..sweep import spec_sweep
 
 __all__ = ["Entry", "Suite", "SuiteError", "load_suite"]
@@ -131,15 +132,27 @@ def _check_table(where: str, table: dict, allowed: dict, path: Path) -> None:
 
 
 def _thresholds(path, where, table, key, norms) -> dict[str, float]:
+    """``max_l1`` (finite, >= 0) or ``min_order`` (any finite number) per norm."""
     out = {}
     for norm, v in (table.get(key) or {}).items():
         if norm not in norms:
             raise SuiteError(f"{path}: {key}.{norm} in {where}: unknown norm '{norm}'; "
                              f"known: {', '.join(norms)}")
         if not _type_ok(v, float) or not math.isfinite(float(v)):
-            raise SuiteError(f"{path}: {key}.{norm} in {where} must be a number, got {v!r}")
+            raise SuiteError(f"{path}: {key}.{norm} in {where} must be a finite number, "
+                             f"got {v!r}")
+        if key == "max_l1" and float(v) < 0.0:
+            raise SuiteError(f"{path}: {key}.{norm} in {where} must be >= 0, got {v!r}")
         out[norm] = float(v)
     return out
+
+
+def _nonnegative(path, where, key, value) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0):
+        raise SuiteError(f"{path}: '{key}' in {where} must be a finite number >= 0, "
+                         f"got {value!r}")
+    return v
 
 
 def _positive(path, where, key, value) -> float:
@@ -172,10 +185,14 @@ def load_suite(path: str | os.PathLike) -> Suite:
     _check_table("[suite]", head, SUITE_KEYS, path)
     defaults = {
         "backend": head.get("backend", "numba"),
-        "l1_tolerance": float(head.get("l1_tolerance", DEFAULT_L1_TOLERANCE)),
-        "order_tolerance": float(head.get("order_tolerance", DEFAULT_ORDER_TOLERANCE)),
+        "l1_tolerance": _nonnegative(path, "[suite]", "l1_tolerance",
+                                     head.get("l1_tolerance", DEFAULT_L1_TOLERANCE)),
+        "order_tolerance": _nonnegative(path, "[suite]", "order_tolerance",
+                                        head.get("order_tolerance", DEFAULT_ORDER_TOLERANCE)),
         "max_slowdown": head.get("max_slowdown"),
     }
+    if defaults["max_slowdown"] is not None:
+        _positive(path, "[suite]", "max_slowdown", defaults["max_slowdown"])
     entries: list[Entry] = []
     names: set[str] = set()
     for kind, allowed in (("study", STUDY_KEYS), ("comparison", COMPARISON_KEYS)):
@@ -222,6 +239,9 @@ def load_suite(path: str | os.PathLike) -> Suite:
                     specs = build_specs(t["case"], labels, nx=res["nx"], dp=res["dp"],
                                         t_end=res["t_end"], params=res["params"],
                                         seed=res["seed"])
+                for lab in labels:  # norms the runs could not take: refuse before running
+                    for spec in specs[lab]:
+                        check_norms_setup(spec)
             except SuiteError:
                 raise
             except HarnessError as exc:
@@ -234,8 +254,11 @@ def load_suite(path: str | os.PathLike) -> Suite:
                 max_l1=_thresholds(path, where, t, "max_l1", norms),
                 min_order=_thresholds(path, where, t, "min_order", norms),
                 max_slowdown=None if ms is None else _positive(path, where, "max_slowdown", ms),
-                l1_tolerance=float(t.get("l1_tolerance", defaults["l1_tolerance"])),
-                order_tolerance=float(t.get("order_tolerance", defaults["order_tolerance"])),
+                l1_tolerance=_nonnegative(path, where, "l1_tolerance",
+                                          t.get("l1_tolerance", defaults["l1_tolerance"])),
+                order_tolerance=_nonnegative(path, where, "order_tolerance",
+                                             t.get("order_tolerance",
+                                                   defaults["order_tolerance"])),
             ))
     if not entries:
         raise SuiteError(f"{path}: the suite has no [[study]] or [[comparison]] entries")

@@ -103,6 +103,7 @@ def build_report(paths: Iterable[str | os.PathLike[str]], out_dir: str | os.Path
     except OSError as exc:
         raise ReportError(f"{out}: cannot create the report folder "
                           f"({exc.strerror or exc})") from exc
+    storage.check_writable(out / "figures")  # before drawing any figure
 
     b = _Builder()
     built = [
@@ -141,13 +142,18 @@ def build_report(paths: Iterable[str | os.PathLike[str]], out_dir: str | os.Path
                 name = f"fig{blk.number:02d}_{_slug(blk.slug)}.png"
                 blk.file = f"figures/{name}"
                 target = out / "figures" / name
-                target.write_bytes(blk.png)
+                storage.write_bytes_atomic(target, blk.png, fsync=False)
                 fig_paths.append(target)
             elif isinstance(blk, _Details):
                 walk(blk.blocks)
 
-    for s in sections:
-        walk(s.blocks)
+    try:
+        for s in sections:
+            walk(s.blocks)
+    except BaseException:  # a full disk part-way: leave no half of this report's figures
+        for f in fig_paths:
+            f.unlink(missing_ok=True)
+        raise
 
     from .. import __version__
 
@@ -157,7 +163,15 @@ def build_report(paths: Iterable[str | os.PathLike[str]], out_dir: str | os.Path
                 f"{now} by sph-harness {__version__}.")
     html_path = out / "index.html"
     md_path = out / "summary.md"
-    storage.write_bytes_atomic(html_path, _render_html(title, subtitle, sections), fsync=False)
-    storage.write_bytes_atomic(md_path, _render_md(title, subtitle, sections), fsync=False)
+    written = list(fig_paths)
+    try:
+        storage.write_bytes_atomic(html_path, _render_html(title, subtitle, sections),
+                                   fsync=False)
+        written.append(html_path)
+        storage.write_bytes_atomic(md_path, _render_md(title, subtitle, sections), fsync=False)
+    except BaseException:  # a report half written is no report: take this one's files back
+        for f in written:
+            f.unlink(missing_ok=True)
+        raise
     return ReportResult(html=html_path, markdown=md_path, figures=tuple(fig_paths),
                         inputs=tuple(files), notes=tuple(b.notes))

@@ -25,7 +25,8 @@ _NOT_PARAMETERS = {
     "spec_json_coarsest", "traceback", "start_time", "end_time", "status", "reason", "steps",
     "wall_time", "throughput", "throughput_units", "t_reached", "diverged_time", "dt_min",
     "dt_max", "probe_window_samples", "free_surface_particles_mean", "run_key",
-    "source_fingerprint", "cached",
+    "source_fingerprint", "cached", "history", "date_created", "segments", "n_segments",
+    "computed_by",
 }
 _RESULT_PREFIXES = ("time_", "probe_l1_", "amplitude_ratio_", "phase_lag_", "probe_mean_",
                     "version_")
