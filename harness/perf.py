@@ -52,7 +52,7 @@ import xarray as xr
 
 from . import metrics, storage
 from .cases import get_case
-from .cli_types import assignment, positive_int
+from .cli_types import SetAction, assignment, positive_int
 from .errors import HarnessError, SpecError
 from .registry import get_backend
 from .resolve import make_spec
@@ -291,7 +291,7 @@ def write_plots(ds: xr.Dataset, out: Path, stem: str) -> list[Path]:
     if series:
         fig = figs.throughput(f"{ds.attrs.get('case', '')}: throughput", series)
         p = out / f"{stem}_throughput.png"
-        p.write_bytes(figs.to_png(fig))
+        storage.write_bytes_atomic(p, figs.to_png(fig))
         files.append(p)
 
     labels, parts = [], {ph: [] for ph in (*PHASES, "other")}
@@ -316,7 +316,7 @@ def write_plots(ds: xr.Dataset, out: Path, stem: str) -> list[Path]:
     ax.set_title(f"{ds.attrs.get('case', '')}: time per step by phase", fontsize=11)
     ax.legend(fontsize=8)
     p = out / f"{stem}_phases.png"
-    p.write_bytes(figs.to_png(fig))
+    storage.write_bytes_atomic(p, figs.to_png(fig))
     files.append(p)
     return files
 
@@ -335,7 +335,7 @@ def add_cli_arguments(p) -> None:
     p.add_argument("--steps", type=positive_int, default=30, help="time steps per run (30)")
     p.add_argument("--repeat", type=positive_int, default=1,
                    help="runs per point, the fastest is kept (1)")
-    p.add_argument("--set", dest="params", action="append", type=assignment, default=[],
+    p.add_argument("--set", dest="params", action=SetAction, type=assignment, default=[],
                    metavar="NAME=VALUE", help="override a case or scheme parameter (repeatable)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder ({DEFAULT_OUT})")
