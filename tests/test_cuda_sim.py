@@ -208,6 +208,7 @@ def test_wavemaker_float64_agrees_with_reference(scheme):
 
 
 @needs_numba_cuda
+@pytest.mark.nightly  # ~30-60 s each in the simulator; float32 is checked by default on TG
 @pytest.mark.parametrize("scheme", ["standard", "corrected"])
 def test_wavemaker_float32_agrees_within_measured_tolerance(scheme):
     res = wm_result(f"wm_{scheme}_f32")
