@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Iterable, Mapping
 
 from .errors import CapabilityError, UnknownBackendError
+from .plugins import merge
 
 if TYPE_CHECKING:  # pragma: no cover
     import xarray
@@ -229,21 +230,7 @@ def _build(
     """
     if builtins is None:
         builtins = BUILTIN_BACKENDS
-    chosen: dict[str, tuple[str, Any]] = {}
-    for name, where, obj in _candidates(entrypoints, builtins):
-        if name in chosen:
-            first_where, first_obj = chosen[name]
-            if obj is not first_obj:
-                _warn(f"backend name '{name}' is provided by both {first_where} and "
-                      f"{where}; using {first_where}")
-            continue
-        chosen[name] = (where, obj)
-    backends: dict[str, Backend] = {}
-    for name, (where, obj) in chosen.items():
-        backend = _instantiate(name, where, obj)
-        if backend is not None:
-            backends[name] = backend
-    return dict(sorted(backends.items()))
+    return merge(_candidates(entrypoints, builtins), _instantiate, "backend", _warn)
 
 
 def _entry_points() -> tuple[importlib.metadata.EntryPoint, ...]:

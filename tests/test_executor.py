@@ -448,7 +448,7 @@ NOT_RESULT_SOURCES = {
     "harness/__init__.py", "harness/api.py", "harness/atomic.py", "harness/cli.py",
     "harness/cli_types.py", "harness/comparison.py", "harness/console.py",
     "harness/crosscheck.py", "harness/errors.py", "harness/executor.py",
-    "harness/figures.py", "harness/perf.py", "harness/provenance.py",
+    "harness/figures.py", "harness/perf.py", "harness/plugins.py", "harness/provenance.py",
     "harness/registry.py", "harness/runcache.py", "harness/schema.py", "harness/study.py",
     "harness/sweep.py",
 }

@@ -21,6 +21,7 @@ import warnings
 from typing import Any, Iterable
 
 from ..errors import SpecError
+from ..plugins import merge
 from .base import Case
 from .taylor_green import TaylorGreenCase
 from .wavemaker import WavemakerCase
@@ -74,29 +75,16 @@ def _build(entrypoints: Iterable[importlib.metadata.EntryPoint],
     A name met again keeps its first object, silently when both name the same
     object (the package's own entry point for a built-in), with a warning otherwise.
     """
-    chosen: dict[str, tuple[str, Any]] = {
-        name: (f"{obj.__module__}:{getattr(obj, '__qualname__', type(obj).__name__)}", obj)
-        for name, obj in builtins.items()}
+    candidates = [
+        (name, f"{obj.__module__}:{getattr(obj, '__qualname__', type(obj).__name__)}", obj)
+        for name, obj in builtins.items()]
     for ep in sorted(entrypoints, key=lambda e: (e.name, e.value)):
         try:
-            obj = ep.load()
+            candidates.append((ep.name, ep.value, ep.load()))
         except Exception as exc:  # noqa: BLE001
             _warn(f"case plugin '{ep.name}' ({ep.value}) failed to load: "
                   f"{type(exc).__name__}: {exc}")
-            continue
-        if ep.name in chosen:
-            first_where, first_obj = chosen[ep.name]
-            if obj is not first_obj:
-                _warn(f"case name '{ep.name}' is provided by both {first_where} and "
-                      f"{ep.value}; using {first_where}")
-            continue
-        chosen[ep.name] = (ep.value, obj)
-    cases: dict[str, Case] = {}
-    for name, (where, obj) in chosen.items():
-        case = _instantiate(name, where, obj)
-        if case is not None:
-            cases[name] = case
-    return dict(sorted(cases.items()))
+    return merge(candidates, _instantiate, "case", _warn)
 
 
 def _entry_points() -> tuple[importlib.metadata.EntryPoint, ...]:
