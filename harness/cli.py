@@ -280,16 +280,24 @@ def cmd_compare(args) -> int:
         raise SpecError("give the resolutions with --dp (or --nx), comma-separated")
     out = sys.stderr if args.json else sys.stdout
     executor = _executor(args)
+    note = None
+    if not args.quiet:
+        def note(res):  # one line per finished run, naming its backend
+            how = "cached" if res.cached else res.status
+            why = f" ({res.reason})" if res.reason and res.status != "ok" else ""
+            print(f"  {res.backend} {res.spec.variant or res.spec.scheme} "
+                  f"dp={res.spec.dp:g}: {how}{why}", file=sys.stderr, flush=True)
     try:
         res = compare(args.case, args.variants, dp=args.dp, nx=args.nx, backend=args.backend,
-                      t_end=args.t_end, params=dict(args.params), out=args.out,
-                      seed=args.seed, executor=executor, cache=args.cache,
+                      backends=args.backends, t_end=args.t_end, params=dict(args.params),
+                      out=args.out, seed=args.seed, executor=executor, cache=args.cache,
                       progress_factory=_progress_factory(args) if args.jobs is None
                       and args.dask is None else None,
-                      on_run=_on_run_printer(args, sys.stderr),
-                      plots=not args.no_plots, window=args.window)
+                      on_run=note, plots=not args.no_plots, window=args.window)
     finally:
         executor.close()
+    for line in res.refused:
+        print(f"left out: {line}", file=sys.stderr)
     print(res.table, file=out)
     print(f"comparison file: {res.path}", file=out)
     print(f"table: {res.markdown}  {res.csv}", file=out)
@@ -297,20 +305,34 @@ def cmd_compare(args) -> int:
         print(f"figure: {f}", file=out)
     bad = [r for r in res.runs if r.status != "ok"]
     for r in bad:
-        print(f"run {r.spec.variant or r.spec.scheme} dp={r.spec.dp:g} {r.status}: {r.reason}",
-              file=sys.stderr)
+        print(f"run {r.backend} {r.spec.variant or r.spec.scheme} dp={r.spec.dp:g} "
+              f"{r.status}: {r.reason}", file=sys.stderr)
     if args.json:
         ds = res.dataset
         print(json.dumps({
             "comparison_file": str(res.path), "markdown": str(res.markdown),
             "csv": str(res.csv), "figures": [str(f) for f in res.figures],
+            "backends": [str(b) for b in ds["backend"].values],
             "variants": [str(v) for v in ds["variant"].values],
             "dp": [float(d) for d in ds["dp"].values],
-            "runs": [_summary(r.norms, variant=r.spec.variant or r.spec.scheme, dp=r.spec.dp,
+            "refused": res.refused,
+            "runs": [_summary({**r.norms, **_code_diffs(ds, r)}, backend=r.backend,
+                              variant=r.spec.variant or r.spec.scheme, dp=r.spec.dp,
                               status=r.status, run_file=str(r.path), cached=r.cached)
                      for r in res.runs],
         }))
     return 1 if bad else 0
+
+
+def _code_diffs(ds, r) -> dict:
+    """The run's code-to-code differences in a comparison Dataset (empty with one backend)."""
+    names = [str(v) for v in ds.data_vars if str(v).startswith("code_diff_")
+             and ds[v].dims == ("backend", "variant", "dp")]
+    if not names:
+        return {}
+    at = ds.sel(backend=r.backend, variant=r.spec.variant or r.spec.scheme).sel(
+        dp=r.spec.dp, method="nearest")
+    return {n: float(at[n]) for n in names}
 
 
 def cmd_nightly(args) -> int:
@@ -397,7 +419,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_verify)
     c = sub.add_parser("compare", parents=[_common(True, single_variant=False),
                                            _executor_options()],
-                       help="scheme-variant comparison (e.g. the paper's Table 3)")
+                       help="scheme-variant and code comparison (e.g. the paper's Table 3, "
+                            "or several backends side by side)")
+    c.add_argument("--backends", default=None, metavar="A,B",
+                   help="comma-separated backend labels (name or name:key=value), an axis "
+                        "beside the variants; combinations a backend refuses are left out "
+                        "and listed (default: the one --backend)")
     c.add_argument("--variants", default="table3", metavar="NAMES|table3",
                    help="comma-separated presets (case1..case11, SS, SSnew) or scheme names "
                         "(standard, corrected), or 'table3' (default)")

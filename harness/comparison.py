@@ -1,26 +1,39 @@
-"""Scheme-variant comparison: every variant at every resolution, one Dataset, table, figures.
+"""Comparison: every backend x variant at every resolution, one Dataset, table, figures.
 
 :func:`compare` runs each variant (a named preset of :mod:`harness.variants`, e.g.
 the paper's Table 3 with ``"table3"``, or a bare scheme name ``standard`` /
-``corrected`` for that scheme's defaults) at each resolution through the executor
-(:mod:`harness.executor`: cached, resumable, in-process or on a pool / Dask) and
-writes, under ``out``:
+``corrected`` for that scheme's defaults) on each backend (a label, ``name`` or
+``name:key=value``, :mod:`harness.backend_choice`) at each resolution through the
+executor (:mod:`harness.executor`: cached, resumable, in-process or on a pool /
+Dask) and writes, under ``out``:
 
-``comparison_<case>_<backend>_<key>.nc``
+``comparison_<case>_<backends>_<key>.nc``
     the comparison Dataset (``storage.write_result(kind="comparison")``): dimensions
-    ``variant`` x ``dp`` for the norms and run figures (status, steps, wall time,
-    throughput, run file), ``variant`` x ``metric`` for the fitted order of each
-    norm with its standard error, 95 % interval and three-grid GCI (as a study),
-    and the scheme and every scheme parameter of each variant as coordinates along
-    ``variant``;
+    ``backend`` x ``variant`` x ``dp`` for the norms and run figures (status, steps,
+    wall time, throughput, run file), ``backend`` x ``variant`` x ``metric`` for the
+    fitted order of each norm with its standard error, 95 % interval and three-grid
+    GCI (as a study), and the scheme and every scheme parameter of each variant as
+    coordinates along ``variant``. With two or more backends, ``code_diff_<norm>``
+    on ``backend`` x ``variant`` x ``dp`` is each code's difference from the first
+    listed backend that ran the point (:func:`code_differences`; NaN for that one),
+    ``code_diff_reference`` (``variant`` x ``dp``) names it;
 ``... .md`` / ``... .csv``
-    the table: L1 of each norm at each dp and the fitted order with its interval,
-    per variant (Markdown: one section per norm; CSV: one row per variant and norm);
+    the table: L1 of each norm at each dp (and the code-to-code difference) and the
+    fitted order with its interval, per backend and variant (Markdown: one section
+    per norm; CSV: one row per backend, variant and norm);
 ``..._<norm>.png``
-    the paper's Figs. 3-4: log-log L1 against dp, one line per variant, with a
-    reference line of slope one.
+    the paper's Figs. 3-4: log-log L1 against dp, one line per (backend, variant),
+    with a reference line of slope one.
 
-``key`` is a hash of the run specs, so different sweeps never overwrite each other.
+A combination that a backend refuses in its ``check`` (a scheme it lacks, e.g.
+``dualsphysics`` with ``corrected``) is left out of the sweep, not run and not a
+failure: its points have status ``refused`` with the backend's reason, and the
+refusals are listed once (:attr:`CompareResult.refused`, the table, the file's
+``refused`` attribute). ``key`` is a hash of the runs (spec hashes, and with several
+backends their labels), so different sweeps never overwrite each other.
+
+A file written before the backend dimension (one backend, ``variant`` x ``dp``) is
+read with :func:`with_backend_dim`, which adds it with length one.
 """
 
 from __future__ import annotations
@@ -28,20 +41,23 @@ from __future__ import annotations
 import hashlib
 import io
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 import xarray as xr
 
-from . import storage
+from . import metrics, registry, storage
 from .atomic import write_text_atomic
+from .backend_choice import parse_list
 from .cases import get_case
-from .errors import SpecError
+from .errors import HarnessError, SpecError
 from .executor import run_many
 from .provenance import collect
+from .registry import get_backend
 from .runner import VARIABLE_META, RunResult, check_window, check_window_for, rescored
 from .schemes import SCHEMES
 from .spec import RunSpec
@@ -50,10 +66,16 @@ from .sweep import spec_sweep
 from .variants import TABLE3, get_variant
 from .variants import variants as presets
 
-__all__ = ["CompareResult", "compare", "comparison_dataset", "resolve_variants",
-           "comparison_table", "plot_comparison"]
+__all__ = ["CompareResult", "code_differences", "compare", "comparison_dataset",
+           "comparison_table", "plot_comparison", "resolve_backends", "resolve_variants",
+           "with_backend_dim"]
 
 SCHEME_LABELS = ("standard", "corrected")
+#: the status of a point a backend refused in its check (not run, not a failure)
+REFUSED = "refused"
+#: the norms a code-to-code difference is defined for (see :func:`code_differences`)
+CODE_DIFF_NORMS = ("probe_l1_u", "probe_l1_w", "probe_l1_eta", "l1_u", "l1_w", "l1_speed",
+                   "l1_p")
 
 
 @dataclass
@@ -65,6 +87,8 @@ class CompareResult:
     csv: Path | None = None
     figures: list[Path] = field(default_factory=list)
     table: str = ""
+    #: one line per (backend, variant) left out: "<backend> does not run <variant>: ..."
+    refused: list[str] = field(default_factory=list)
 
 
 def resolve_variants(variants: str | Sequence[str]) -> list[str]:
@@ -91,6 +115,21 @@ def resolve_variants(variants: str | Sequence[str]) -> list[str]:
     return out
 
 
+def resolve_backends(backends: str | Sequence[str]) -> list[str]:
+    """Backend labels in canonical form, in order, each once: from a comma-separated
+    string (``"numba,pysph:scheme=edac"``) or a sequence of labels. The form is the
+    registry's (``canonical_label``: the one that names a run in the cache), which
+    also refuses an option the backend does not declare, before any work."""
+    text = backends if isinstance(backends, str) else ",".join(str(b) for b in backends)
+    canon = getattr(registry, "canonical_label", None)
+    out: list[str] = []
+    for choice in parse_list(text):
+        label = canon(choice.label) if canon is not None else choice.label
+        if label not in out:
+            out.append(label)
+    return out
+
+
 def variant_specs(case: str, label: str, *, nx=None, dp=None, t_end=None,
                   params: dict[str, Any] | None = None, seed: int = 0) -> list[RunSpec]:
     if label in SCHEME_LABELS:
@@ -109,38 +148,220 @@ def _coord_values(values: list[Any]) -> np.ndarray:
     return np.array(["" if v is None else str(v) for v in values]).astype(str)
 
 
-def comparison_dataset(labels: Sequence[str], runs: dict[str, list[RunResult]],
-                       norm_names: Sequence[str]) -> xr.Dataset:
-    """The ``variant`` x ``dp`` Dataset of finished runs (``runs[label]``: one per dp)."""
+# --------------------------------------------------------------------------
+# code-to-code differences
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CodeDiff:
+    """:func:`code_differences` of one run against another: a value per norm (NaN
+    where it is not defined), whether a probe series had to be interpolated onto the
+    other's times, and why a norm has no value (empty when all have one)."""
+
+    values: dict[str, float]
+    interpolated: bool = False
+    note: str = ""
+
+
+def _window_of(spec: RunSpec, window) -> tuple[float, float] | None:
+    if window is not None:
+        return float(window[0]), float(window[1])
+    p = spec.case_params
+    if "window_start" in p and "window_end" in p:
+        return float(p["window_start"]), float(p["window_end"])
+    return None
+
+
+def _probe_diff(first: RunResult, other: RunResult, name: str, window
+                ) -> tuple[float, bool]:
+    pa = first.tree["probes"].to_dataset()
+    pb = other.tree["probes"].to_dataset()
+    if name not in pa or name not in pb or f"{name}_ref" not in pa:
+        return math.nan, False
+    ta = np.asarray(pa["time"].values, float)
+    tb = np.asarray(pb["time"].values, float)
+    inside, b, interp = metrics.resample_onto(ta, tb, np.asarray(pb[name].values[:, 0], float))
+    t = ta[inside]
+    a = np.asarray(pa[name].values[:, 0], float)[inside]
+    ref = np.asarray(pa[f"{name}_ref"].values[:, 0], float)[inside]
+    sel = np.ones(t.shape, bool)
+    if window is not None:  # the selection of the case's probe norms (wave_probes)
+        sel = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
+    if not sel.any():
+        return math.nan, interp
+    return metrics.l1_difference(ref[sel], a[sel], b[sel]), interp
+
+
+def _particle_diffs(first: RunResult, other: RunResult, names) -> tuple[dict, str]:
+    ra, rb = first.tree.to_dataset(inherit=False), other.tree.to_dataset(inherit=False)
+    out = {n: math.nan for n in names}
+    need = ("x", "u", "w", "p", "u_ref", "w_ref", "p_ref", "kind")
+    if not all(v in ra for v in need) or not all(v in rb for v in need[:4] + ("kind",)):
+        return out, "no particle fields with references"
+    if (ra.sizes.get("particle") != rb.sizes.get("particle")
+            or not np.array_equal(ra["kind"].values, rb["kind"].values)
+            or ra.sizes.get("snapshot_time", 0) == 0 or rb.sizes.get("snapshot_time", 0) == 0
+            or abs(float(ra["snapshot_time"].values[-1])
+                   - float(rb["snapshot_time"].values[-1])) > 1e-9):
+        return out, ("the particle norms need the same particles at the same last snapshot "
+                     "(the two codes have their own particles: compare through the probes)")
+    fluid = ra["kind"].values == 0
+    a = {v: np.asarray(ra[v].values[-1], float)[fluid] for v in ("u", "w", "p", "u_ref",
+                                                                  "w_ref", "p_ref")}
+    b = {v: np.asarray(rb[v].values[-1], float)[fluid] for v in ("u", "w", "p")}
+    fns = {"l1_u": lambda: metrics.l1_difference(a["u_ref"], a["u"], b["u"]),
+           "l1_w": lambda: metrics.l1_difference(a["w_ref"], a["w"], b["w"]),
+           "l1_speed": lambda: metrics.l1_speed_difference(a["u_ref"], a["w_ref"], a["u"],
+                                                           a["w"], b["u"], b["w"]),
+           "l1_p": lambda: metrics.pressure_l1_difference(a["p_ref"], a["p"], b["p"])}
+    for n in names:
+        try:
+            out[n] = float(fns[n]())
+        except ValueError:
+            pass
+    return out, ""
+
+
+def code_differences(first: RunResult, other: RunResult, norm_names: Sequence[str],
+                     window=None) -> CodeDiff:
+    """The code-to-code difference of ``other`` from ``first`` (two runs of one spec on
+    two backends) for each norm, normalised as eq. (22) against theory.
+
+    * ``probe_l1_<v>`` (v = u, w, eta): ``sum |v_other - v_first| / sum |v_ref|`` at
+      the first probe over the settled window (``window``, else the spec's
+      ``window_start``..``window_end``), on ``first``'s sample times; where the other
+      run's probe times differ its series is interpolated linearly onto them
+      (:func:`harness.metrics.resample_onto`; ``interpolated`` says so). ``v_ref`` is
+      the reference at ``first``'s times: the denominator of ``first``'s own L1.
+    * ``l1_u``, ``l1_w``, ``l1_speed``, ``l1_p``: the same over the fluid particles at
+      the last snapshot (the form of each norm: vector difference for ``l1_speed``,
+      means removed for ``l1_p``), when both runs have the same particles (in-process
+      backends of one spec); NaN with a note otherwise.
+    * other norms (``linf_peak``, the wave-band ``probe_l1_wave_*``): NaN.
+    """
+    values = {n: math.nan for n in norm_names}
+    notes, interp = [], False
+    probe = [n for n in norm_names if n.startswith("probe_l1_") and n in CODE_DIFF_NORMS]
+    if probe:
+        if "probes" in first.tree.children and "probes" in other.tree.children:
+            win = _window_of(first.spec, window)
+            for n in probe:
+                try:
+                    values[n], used = _probe_diff(first, other, n.removeprefix("probe_l1_"), win)
+                    interp = interp or used
+                except ValueError as exc:
+                    notes.append(f"{n}: {exc}")
+        else:
+            notes.append("no probe series in both runs")
+    part = [n for n in norm_names if not n.startswith("probe_") and n in CODE_DIFF_NORMS]
+    if part:
+        got, note = _particle_diffs(first, other, part)
+        values.update(got)
+        if note:
+            notes.append(note)
+    return CodeDiff(values, interp, "; ".join(notes))
+
+
+# --------------------------------------------------------------------------
+# the Dataset
+# --------------------------------------------------------------------------
+
+def with_backend_dim(ds: xr.Dataset) -> xr.Dataset:
+    """A comparison Dataset with the ``backend`` dimension: as it is when it has one;
+    a file written before it (one backend, ``variant`` x ``dp``) gets it with length
+    one, labelled with its ``backend`` attribute, on every data variable."""
+    if "backend" in ds.dims:
+        return ds
+    label = str(ds.attrs.get("backend", "") or "?")
+    out = ds.expand_dims(backend=np.array([label]).astype(str))
+    out.attrs = dict(ds.attrs)
+    out.attrs.setdefault("backends", label)
+    return out
+
+
+def _ordered(rs: Sequence[RunResult | None], specs: Sequence[RunSpec]) -> list:
+    """``rs`` aligned with ``specs`` sorted coarse to fine (entries may be None)."""
+    order = sorted(range(len(specs)), key=lambda i: -specs[i].dp)
+    return [rs[i] for i in order]
+
+
+def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequence[str], *,
+                       backends: Sequence[str] | None = None,
+                       specs: Mapping[str, Sequence[RunSpec]] | None = None,
+                       refused: Mapping[tuple[str, str, int], str] | None = None,
+                       window=None) -> xr.Dataset:
+    """The comparison Dataset of finished runs.
+
+    With ``backends``: ``runs[(backend, label)]`` is one entry per spec of
+    ``specs[label]`` (a :class:`RunResult`, or None where the backend refused it,
+    ``refused[(backend, label, i)]`` the reason), and the Dataset is ``backend`` x
+    ``variant`` x ``dp`` (with the code-to-code differences when there are two or
+    more backends, over ``window`` or each spec's own). Without (the layout of one
+    backend before the backend dimension, for callers written for it): ``runs[label]``
+    is one finished run per dp, and the Dataset is ``variant`` x ``dp``.
+    """
     labels = list(labels)
-    ordered = {lab: sorted(runs[lab], key=lambda r: -r.spec.dp) for lab in labels}
-    dps = [r.spec.dp for r in ordered[labels[0]]]
+    legacy = backends is None
+    refused = dict(refused or {})
+    if legacy:
+        codes = [runs[labels[0]][0].backend]
+        grid = {(codes[0], lab): list(runs[lab]) for lab in labels}
+        if specs is None:
+            specs = {lab: [r.spec for r in runs[lab]] for lab in labels}
+    else:
+        codes = list(backends)
+        grid = {(c, lab): list(runs[(c, lab)]) for c in codes for lab in labels}
+        if specs is None:
+            raise SpecError("comparison_dataset: give the specs of each variant with backends")
+    ordered = {k: _ordered(v, specs[k[1]]) for k, v in grid.items()}
+    ospecs = {lab: sorted(specs[lab], key=lambda s: -s.dp) for lab in labels}
+    order_idx = {lab: sorted(range(len(specs[lab])), key=lambda i: -specs[lab][i].dp)
+                 for lab in labels}
+    dps = [s.dp for s in ospecs[labels[0]]]
     for lab in labels:
-        got = [r.spec.dp for r in ordered[lab]]
+        got = [s.dp for s in ospecs[lab]]
         if len(got) != len(dps) or not np.allclose(got, dps, rtol=1e-12, atol=0):
             raise SpecError(f"variant '{lab}' has resolutions {got}, not {dps}")
     dp = np.array(dps, float)
     nd = len(dp)
+    dims = ("backend", "variant", "dp")
 
-    def grid(fn, dtype=float):
-        return np.array([[fn(r) for r in ordered[lab]] for lab in labels], dtype=dtype)
+    def reason_of(c, lab, i):  # i: the index in the sorted order
+        return refused.get((c, lab, order_idx[lab][i]), "")
 
+    def grid3(fn, missing, dtype=float):
+        out = []
+        for c in codes:
+            rows = []
+            for lab in labels:
+                rows.append([fn(r) if r is not None else missing(c, lab, i)
+                             for i, r in enumerate(ordered[(c, lab)])])
+            out.append(rows)
+        return np.array(out, dtype=dtype)
+
+    nan = lambda c, lab, i: math.nan  # noqa: E731
     data: dict[str, Any] = {}
     for f in RUN_FIELDS:
         if f == "nx":
             continue
-        data[f] = (("variant", "dp"), grid(lambda r, f=f: float(r.attrs.get(f, math.nan))))
-    for f in ("status", "reason"):
-        data[f] = (("variant", "dp"), grid(lambda r, f=f: getattr(r, f), object).astype(str))
-    data["run_file"] = (("variant", "dp"), grid(lambda r: str(r.path or ""), object).astype(str))
-    data["spec_hash"] = (("variant", "dp"),
-                         grid(lambda r: r.spec.content_hash(), object).astype(str))
-    data["cached"] = (("variant", "dp"), grid(lambda r: int(r.cached), np.int64))
+        data[f] = (dims, grid3(lambda r, f=f: float(r.attrs.get(f, math.nan)), nan))
+    data["status"] = (dims, grid3(lambda r: r.status, lambda c, lab, i: REFUSED,
+                                  object).astype(str))
+    data["reason"] = (dims, grid3(lambda r: r.reason, reason_of, object).astype(str))
+    data["run_file"] = (dims, grid3(lambda r: str(r.path or ""), lambda *a: "",
+                                    object).astype(str))
+    data["spec_hash"] = (dims, np.array([[[s.content_hash() for s in ospecs[lab]]
+                                          for lab in labels] for _ in codes]).astype(str))
+    data["cached"] = (dims, grid3(lambda r: int(r.cached), lambda *a: 0, np.int64))
     for n in norm_names:
-        data[n] = (("variant", "dp"), grid(lambda r, n=n: float(r.norms.get(n, math.nan))))
-    ds = xr.Dataset(data, coords={"variant": np.array(labels).astype(str), "dp": dp})
+        data[n] = (dims, grid3(lambda r, n=n: float(r.norms.get(n, math.nan)), nan))
+    ds = xr.Dataset(data, coords={"backend": np.array(codes).astype(str),
+                                  "variant": np.array(labels).astype(str), "dp": dp})
+    ds["backend"].attrs["long_name"] = "backend label (name[:key=value...])"
     ds["dp"].attrs.update(units="m", long_name="initial particle spacing")
-    nx = [ordered[labels[0]][i].attrs.get("nx") for i in range(nd)]
+    nx = [get_case(ospecs[labels[0]][i].case).nx_of(ospecs[labels[0]][i].case_params,
+                                                     ospecs[labels[0]][i].dp)
+          for i in range(nd)]
     if all(v is not None for v in nx):
         ds = ds.assign_coords(nx=("dp", np.array([int(v) for v in nx])))
         ds["nx"].attrs["long_name"] = "particles per side"
@@ -148,21 +369,30 @@ def comparison_dataset(labels: Sequence[str], runs: dict[str, list[RunResult]],
                                   long_name="throughput in particle-steps per second")
     ds["wall_time"].attrs.update(units="s", long_name="wall time of the run")
     ds["cached"].attrs["long_name"] = "1 when loaded from the run cache instead of run"
+    ds["status"].attrs["long_name"] = (f"run status (ok, diverged, failed; {REFUSED}: the "
+                                       "backend's check refused it, not run)")
     for n in norm_names:
         if n in VARIABLE_META:
             ds[n].attrs.update(units=VARIABLE_META[n][0], long_name=VARIABLE_META[n][1])
 
     fits = []
-    for lab in labels:
-        rs = ordered[lab]
-        ok = np.array([r.status == "ok" for r in rs])
-        norms = {n: np.array([r.norms.get(n, math.nan) for r in rs]) for n in norm_names}
-        fits.append(fit_dataset(dp, norms, ok))
-    fit = xr.concat(fits, dim="variant").assign_coords(variant=ds["variant"].values)
+    for c in codes:
+        per = []
+        for lab in labels:
+            rs = ordered[(c, lab)]
+            ok = np.array([r is not None and r.status == "ok" for r in rs])
+            norms = {n: np.array([r.norms.get(n, math.nan) if r is not None else math.nan
+                                  for r in rs]) for n in norm_names}
+            per.append(fit_dataset(dp, norms, ok))
+        fits.append(xr.concat(per, dim="variant"))
+    fit = xr.concat(fits, dim="backend").assign_coords(backend=ds["backend"].values,
+                                                       variant=ds["variant"].values)
     ds = xr.merge([ds, fit])
+    if len(codes) > 1:
+        ds = _add_code_diffs(ds, codes, labels, ordered, norm_names, window)
 
     # the scheme and every scheme parameter of each variant, as coordinates along variant
-    first = [ordered[lab][0].spec for lab in labels]
+    first = [ospecs[lab][0] for lab in labels]
     coords: dict[str, Any] = {"scheme": ("variant", np.array([s.scheme for s in first]).astype(str))}
     docs = [presets()[lab].doc if lab in presets() else f"{lab} scheme, case defaults"
             for lab in labels]
@@ -180,16 +410,85 @@ def comparison_dataset(labels: Sequence[str], runs: dict[str, list[RunResult]],
     for cname in param_names:
         ds[cname].attrs["long_name"] = f"scheme parameter {cname.removeprefix('param_')}"
     spec = first[0]
+    lines = refusal_lines(refused, specs)
     ds.attrs.update({
-        "title": f"sph-harness scheme-variant comparison: {spec.case}",
-        "case": spec.case, "backend": ordered[labels[0]][0].backend, "t_end": spec.t_end,
-        "variants": ",".join(labels), "norms": ",".join(norm_names),
-        "scheme_parameters": ",".join(param_names),
+        "title": f"sph-harness comparison: {spec.case}",
+        "case": spec.case, "backend": ",".join(codes), "backends": ",".join(codes),
+        "t_end": spec.t_end, "variants": ",".join(labels), "norms": ",".join(norm_names),
+        "scheme_parameters": ",".join(param_names), "refused": "\n".join(lines),
         **{f"case_{k}": v for k, v in spec.case_params.items()},
         **collect().as_attrs(),
     })
+    if legacy:
+        ds = ds.isel(backend=0, drop=True)
+        for n in [v for v in ds.data_vars if str(v).startswith("code_diff")]:
+            ds = ds.drop_vars(n)
+        ds.attrs.pop("backends", None)
+        ds.attrs.pop("refused", None)
+        ds.attrs["title"] = f"sph-harness scheme-variant comparison: {spec.case}"
     return ds
 
+
+def _add_code_diffs(ds, codes, labels, ordered, norm_names, window) -> xr.Dataset:
+    names = [n for n in norm_names if n in CODE_DIFF_NORMS]
+    nb, nv, nd = len(codes), len(labels), ds.sizes["dp"]
+    vals = {n: np.full((nb, nv, nd), math.nan) for n in names}
+    interp = np.full((nb, nv, nd), -1, np.int64)
+    against = np.full((nv, nd), "", dtype=object)
+    notes = []
+    for iv, lab in enumerate(labels):
+        for i in range(nd):
+            done = [(ib, ordered[(c, lab)][i]) for ib, c in enumerate(codes)
+                    if ordered[(c, lab)][i] is not None and ordered[(c, lab)][i].status == "ok"]
+            if len(done) < 2:
+                continue
+            ib0, first = done[0]
+            against[iv, i] = codes[ib0]
+            for ib, run in done[1:]:
+                d = code_differences(first, run, names, window)
+                for n in names:
+                    vals[n][ib, iv, i] = d.values[n]
+                interp[ib, iv, i] = int(d.interpolated)
+                if d.note:
+                    notes.append(f"{codes[ib]} {lab} dp={float(ds['dp'].values[i]):g}: "
+                                 f"{d.note}")
+    dims = ("backend", "variant", "dp")
+    for n in names:
+        long = VARIABLE_META.get(n, ("", n))[1]
+        ds[f"code_diff_{n}"] = (dims, vals[n], {
+            "units": "1",
+            "long_name": f"code-to-code difference of {n} from code_diff_reference "
+                         f"(normalised as eq. (22) against theory; {long})"})
+    ds["code_diff_interpolated"] = (dims, interp, {
+        "long_name": "1: the probe series was interpolated onto the reference code's "
+                     "sample times; 0: common samples; -1: no difference taken"})
+    ds["code_diff_reference"] = (("variant", "dp"), against.astype(str), {
+        "long_name": "the backend each code_diff_* is taken against: the first listed "
+                     "backend that ran the point ok"})
+    ds.attrs["code_diff_notes"] = "\n".join(dict.fromkeys(notes))
+    return ds
+
+
+def refusal_lines(refused: Mapping[tuple[str, str, int], str],
+                  specs: Mapping[str, Sequence[RunSpec]] | None) -> list[str]:
+    """One line per (backend, variant): ``"<backend> does not run <variant>: <why>"``
+    (with the resolutions when only some of them were refused)."""
+    by: dict[tuple[str, str], list[tuple[int, str]]] = {}
+    for (c, lab, i), why in refused.items():
+        by.setdefault((c, lab), []).append((i, why))
+    out = []
+    for (c, lab), items in by.items():
+        whys = list(dict.fromkeys(w for _, w in items))
+        where = ""
+        if specs is not None and len(items) < len(specs[lab]):
+            where = " at dp=" + ",".join(f"{specs[lab][i].dp:g}" for i, _ in sorted(items))
+        out.append(f"{c} does not run {lab}{where}: {'; '.join(whys)}")
+    return out
+
+
+# --------------------------------------------------------------------------
+# tables and figures
+# --------------------------------------------------------------------------
 
 def _missing(v) -> bool:
     return (isinstance(v, float) and not math.isfinite(v)) or v == "" or v == -1
@@ -222,21 +521,42 @@ def _param_cell(v) -> str:
     return str(v)
 
 
+def _pairs(ds: xr.Dataset) -> list[tuple[str, str]]:
+    """(backend, variant) with at least one point that was not refused."""
+    out = []
+    for b in ds["backend"].values:
+        for v in ds["variant"].values:
+            st = ds["status"].sel(backend=b, variant=v).values
+            if any(str(s) != REFUSED for s in st):
+                out.append((str(b), str(v)))
+    return out
+
+
+def _refused_lines(ds: xr.Dataset) -> list[str]:
+    return [line for line in str(ds.attrs.get("refused", "")).splitlines() if line.strip()]
+
+
 def comparison_frame(ds: xr.Dataset) -> pd.DataFrame:
-    """One row per variant and norm: parameters, L1 at each dp, fitted order with CI."""
+    """One row per backend, variant and norm: parameters, L1 at each dp (and the
+    code-to-code difference at each dp), fitted order with CI. Refused pairs are left
+    out."""
+    ds = with_backend_dim(ds)
     params = _varying_params(ds)
     norms = [n for n in str(ds.attrs.get("norms", "")).split(",") if n]
     rows = []
-    for v in ds["variant"].values:
-        sub = ds.sel(variant=v)
+    for b, v in _pairs(ds):
+        sub = ds.sel(backend=b, variant=v)
         for n in norms:
-            row = {"variant": str(v), "scheme": str(sub["scheme"].values)}
+            row = {"backend": b, "variant": v, "scheme": str(sub["scheme"].values)}
             for p in params:
                 row[p] = sub[p].values.item()
             row["metric"] = n
             for i, d in enumerate(ds["dp"].values):
                 st = str(sub["status"].values[i])
                 row[f"dp={d:g}"] = float(sub[n].values[i]) if st == "ok" else st
+            if f"code_diff_{n}" in ds:
+                for i, d in enumerate(ds["dp"].values):
+                    row[f"code_diff dp={d:g}"] = float(sub[f"code_diff_{n}"].values[i])
             f = sub.sel(metric=n)
             for k in ("order", "order_stderr", "order_ci_low", "order_ci_high"):
                 row[k] = float(f[k])
@@ -245,27 +565,56 @@ def comparison_frame(ds: xr.Dataset) -> pd.DataFrame:
 
 
 def comparison_table(ds: xr.Dataset) -> str:
-    """The Markdown table: one section per norm, one row per variant."""
+    """The Markdown table: one section per norm, one row per backend and variant (the
+    backend column and the code-to-code differences when there are several)."""
+    ds = with_backend_dim(ds)
     params = _varying_params(ds)
     norms = [n for n in str(ds.attrs.get("norms", "")).split(",") if n]
     dps = [f"{d:g}" for d in ds["dp"].values]
-    lines = [f"# Scheme-variant comparison: {ds.attrs.get('case', '')} "
-             f"({ds.attrs.get('backend', '')}, t_end = {float(ds.attrs.get('t_end', math.nan)):g} s)",
+    codes = [str(b) for b in ds["backend"].values]
+    multi = len(codes) > 1
+    what = "Comparison" if multi else "Scheme-variant comparison"
+    lines = [f"# {what}: {ds.attrs.get('case', '')} "
+             f"({', '.join(codes)}, t_end = {float(ds.attrs.get('t_end', math.nan)):g} s)",
              ""]
+    if "norm_window" in ds.attrs:
+        lines += [f"Probe norms over {ds.attrs['norm_window'].replace(',', '-')} s.", ""]
+    if any(f"code_diff_{n}" in ds for n in norms):
+        lines += ["`diff at dp` is the code-to-code difference from the reference code of "
+                  "that point (the first listed backend that ran it, marked `ref`): "
+                  "sum |v_code - v_ref code| / sum |v_theory| over the same samples as "
+                  "each code's own L1 against theory (eq. (22)); `interp.`: the series was "
+                  "interpolated onto the reference code's sample times.", ""]
     for n in norms:
         long = VARIABLE_META.get(n, ("", n))[1]
         lines += [f"## {n}: {long}", ""]
-        head = ["variant", "scheme", *params, *[f"L1 at dp={d}" for d in dps],
-                "order", "± SE", "95 % CI"]
+        diff = f"code_diff_{n}" in ds
+        head = (["backend"] if multi else []) + ["variant", "scheme", *params,
+                                                 *[f"L1 at dp={d}" for d in dps]]
+        if diff:
+            head += [f"diff at dp={d}" for d in dps]
+        head += ["order", "± SE", "95 % CI"]
+        n_text = (1 if multi else 0) + 2 + len(params)
         lines.append("| " + " | ".join(head) + " |")
-        lines.append("|" + "|".join(["---"] * (2 + len(params)) + ["---:"] * (len(dps) + 3)) + "|")
-        for v in ds["variant"].values:
-            sub = ds.sel(variant=v)
-            cells = [str(v), str(sub["scheme"].values)]
+        lines.append("|" + "|".join(["---"] * n_text + ["---:"] * (len(head) - n_text)) + "|")
+        for b, v in _pairs(ds):
+            sub = ds.sel(backend=b, variant=v)
+            cells = ([b] if multi else []) + [v, str(sub["scheme"].values)]
             cells += [_param_cell(sub[p].values.item()) for p in params]
             for i in range(len(dps)):
                 st = str(sub["status"].values[i])
                 cells.append(_cell(sub[n].values[i]) if st == "ok" else st)
+            if diff:
+                for i in range(len(dps)):
+                    ref = str(ds["code_diff_reference"].sel(variant=v).values[i])
+                    val = float(sub[f"code_diff_{n}"].values[i])
+                    if ref == b:
+                        cells.append("ref")
+                    elif math.isfinite(val):
+                        used = int(sub["code_diff_interpolated"].values[i]) == 1
+                        cells.append(_cell(val) + (" interp." if used else ""))
+                    else:
+                        cells.append("-")
             f = sub.sel(metric=n)
             o, se = float(f["order"]), float(f["order_stderr"])
             lo, hi = float(f["order_ci_low"]), float(f["order_ci_high"])
@@ -274,37 +623,54 @@ def comparison_table(ds: xr.Dataset) -> str:
                       else f"{lo:.3f} .. {hi:.3f}"]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
+    refused = _refused_lines(ds)
+    if refused:
+        lines += ["## Left out (refused by the backend's check; not run, not failures)", ""]
+        lines += [f"- {r}" for r in refused] + [""]
     return "\n".join(lines)
 
 
+def _series_label(b: str, v: str, multi: bool) -> str:
+    return f"{b} · {v}" if multi else v
+
+
 def plot_comparison(ds: xr.Dataset, out_dir, stem: str) -> list[Path]:
-    """One PNG per norm: log-log L1 against dp, a line per variant, a slope-one guide."""
+    """One PNG per norm: log-log L1 against dp, a line per (backend, variant) (colour:
+    the variant, marker and line style: the backend), a slope-one guide."""
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    ds = with_backend_dim(ds)
     norms = [n for n in str(ds.attrs.get("norms", "")).split(",") if n]
     dp = ds["dp"].values
+    codes = [str(b) for b in ds["backend"].values]
     labels = [str(v) for v in ds["variant"].values]
+    multi = len(codes) > 1
     markers = "os^vD<>pPXh*"
+    styles = ("-", "--", "-.", ":")
     paths = []
     for n in norms:
         fig = Figure(figsize=(7.5, 5.0), layout="constrained")
         FigureCanvasAgg(fig)
         ax = fig.add_subplot()
-        cmap = matplotlib.colormaps["tab20"]
+        # distinct colours for up to ten variants (tab20 pairs a dark and a light one)
+        cmap = matplotlib.colormaps["tab10" if len(labels) <= 10 else "tab20"]
         plotted = []
-        for i, lab in enumerate(labels):
-            sub = ds.sel(variant=lab)
-            y = np.where(sub["status"].values == "ok", sub[n].values, np.nan)
-            good = np.isfinite(y) & (y > 0)
-            if not good.any():
-                continue
-            o = float(sub["order"].sel(metric=n))
-            label = f"{lab} (order {o:.2f})" if math.isfinite(o) else lab
-            ax.loglog(dp[good], y[good], marker=markers[i % len(markers)], ms=5, lw=1.3,
-                      color=cmap(i % 20), label=label)
-            plotted.append(y[good])
+        for ib, b in enumerate(codes):
+            for i, lab in enumerate(labels):
+                sub = ds.sel(backend=b, variant=lab)
+                y = np.where(sub["status"].values == "ok", sub[n].values, np.nan)
+                good = np.isfinite(y) & (y > 0)
+                if not good.any():
+                    continue
+                o = float(sub["order"].sel(metric=n))
+                name = _series_label(b, lab, multi)
+                label = f"{name} (order {o:.2f})" if math.isfinite(o) else name
+                k = ib if multi else i
+                ax.loglog(dp[good], y[good], marker=markers[k % len(markers)], ms=5, lw=1.3,
+                          ls=styles[ib % len(styles)], color=cmap(i % cmap.N), label=label)
+                plotted.append(y[good])
         if plotted:
             vals = np.concatenate(plotted)
             x0, x1 = float(dp.min()), float(dp.max())
@@ -330,9 +696,15 @@ def plot_comparison(ds: xr.Dataset, out_dir, stem: str) -> list[Path]:
     return paths
 
 
-def comparison_stem(case: str, backend: str, hashes: Sequence[str]) -> str:
+def _safe_label(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-")
+
+
+def comparison_stem(case: str, backend: str | Sequence[str], hashes: Sequence[str]) -> str:
+    """``comparison_<case>_<backend[_backend...]>_<key>``: ``key`` hashes ``hashes``."""
+    codes = [backend] if isinstance(backend, str) else list(backend)
     key = hashlib.sha256("|".join(sorted(hashes)).encode()).hexdigest()[:12]
-    return f"comparison_{case}_{backend}_{key}"
+    return f"comparison_{case}_{'_'.join(_safe_label(c) for c in codes)}_{key}"
 
 
 def _scheme_of(label: str) -> str:
@@ -368,26 +740,60 @@ def build_specs(case: str, labels: Sequence[str], *, nx=None, dp=None, t_end=Non
                                seed=seed) for lab in labels}
 
 
-def finish_comparison(case: str, labels: Sequence[str], runs: dict[str, list[RunResult]],
+def plan_runs(codes: Sequence[str], labels: Sequence[str],
+              specs: Mapping[str, Sequence[RunSpec]]) -> dict[tuple[str, str, int], str]:
+    """Ask each backend's ``check`` about every spec, before any work: the refused
+    points ``(backend, variant, index) -> reason``. A backend that is unknown or not
+    available here is bad input (:class:`HarnessError`), not a refusal."""
+    refused = {}
+    for c in codes:
+        be = get_backend(c)
+        ok, why = be.available()
+        if not ok:
+            raise HarnessError(f"backend '{c}' is not available here: {why}")
+        for lab in labels:
+            for i, spec in enumerate(specs[lab]):
+                try:
+                    be.check(spec)
+                except HarnessError as exc:
+                    refused[(c, lab, i)] = " ".join(str(exc).split())
+    return refused
+
+
+def finish_comparison(case: str, labels: Sequence[str], runs: Mapping,
                       norm_names: Sequence[str], out=None, plots: bool = True,
-                      window=None) -> CompareResult:
+                      window=None, *, backends: Sequence[str] | None = None,
+                      specs: Mapping[str, Sequence[RunSpec]] | None = None,
+                      refused: Mapping[tuple[str, str, int], str] | None = None
+                      ) -> CompareResult:
     """Dataset, file, tables and figures of finished runs (used by nightly too);
     ``window`` = (start, end) re-evaluates the probe norms over that window of the
-    stored series (:func:`harness.runner.rescored`)."""
+    stored series (:func:`harness.runner.rescored`). ``runs``, ``backends``,
+    ``specs`` and ``refused`` as :func:`comparison_dataset` takes them (without
+    ``backends``: one backend, ``runs[label]``, the layout without the backend
+    dimension)."""
     window = check_window(window)
-    runs = {lab: [rescored(r, window) for r in rs] for lab, rs in runs.items()}
-    ds = comparison_dataset(labels, runs, norm_names)
+    runs = {k: [None if r is None else rescored(r, window) for r in rs]
+            for k, rs in runs.items()}
+    ds = comparison_dataset(labels, runs, norm_names, backends=backends, specs=specs,
+                            refused=refused, window=window)
     if window is not None:
         ds.attrs["norm_window"] = f"{window[0]:g},{window[1]:g}"
-    all_runs = [r for lab in labels for r in runs[lab]]
+    keys = list(runs) if backends is None else [(c, lab) for c in backends for lab in labels]
+    all_runs = [r for k in keys for r in runs[k] if r is not None]
     table = comparison_table(ds)
-    res = CompareResult(ds, None, all_runs, table=table)
+    lines = refusal_lines(refused or {}, specs)
+    res = CompareResult(ds, None, all_runs, table=table, refused=lines)
     if out is not None:
         out = Path(out)
-        hashes = [r.spec.content_hash() for r in all_runs]
+        codes = list(backends) if backends is not None else [str(ds.attrs["backend"])]
+        if len(codes) == 1:  # the key of a one-backend comparison, as before the axis
+            hashes = [r.spec.content_hash() for r in all_runs]
+        else:
+            hashes = [f"{r.backend}|{r.spec.content_hash()}" for r in all_runs]
         if window is not None:
             hashes.append(f"window={window[0]!r},{window[1]!r}")
-        stem = comparison_stem(case, str(ds.attrs["backend"]), hashes)
+        stem = comparison_stem(case, codes, hashes)
         res.path = storage.write_result(ds, out / f"{stem}.nc", kind="comparison")
         res.markdown = out / f"{stem}.md"
         write_text_atomic(res.markdown, table)
@@ -399,20 +805,27 @@ def finish_comparison(case: str, labels: Sequence[str], runs: dict[str, list[Run
 
 
 def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=None,
-            backend: str = "numba", t_end: float | None = None,
+            backend: str = "numba", backends: str | Sequence[str] | None = None,
+            t_end: float | None = None,
             params: dict[str, Any] | None = None, out=None, seed: int = 0,
             norms: Sequence[str] | None = None, executor=None, cache: bool | str = True,
             source: str = "", progress_factory=None,
             on_run: Callable[[RunResult], None] | None = None,
             plots: bool = True, window=None) -> CompareResult:
-    """Run every variant at every resolution and compare them.
+    """Run every variant on every backend at every resolution and compare them.
+
+    ``backends`` (labels, comma-separated or a sequence) is the backend axis; without
+    it the one ``backend``. Points a backend refuses in its ``check`` are left out and
+    listed (:attr:`CompareResult.refused`).
 
     >>> res = harness.compare("taylor_green", "SS,case4", nx=[16, 32, 64], t_end=0.2,
-    ...                       out="reports/compare")
-    >>> res.dataset["l1_u"].sel(variant="case4")      # L1 of u per dp
-    >>> res.dataset["order"].sel(variant="SS", metric="l1_u")
+    ...                       backends="numba,numba_parallel", out="reports/compare")
+    >>> res.dataset["l1_u"].sel(backend="numba", variant="case4")   # L1 of u per dp
+    >>> res.dataset["code_diff_l1_u"].sel(backend="numba_parallel")  # against numba
+    >>> res.dataset["order"].sel(backend="numba", variant="SS", metric="l1_u")
     """
     labels = resolve_variants(variants)
+    codes = resolve_backends(backends if backends is not None else backend)
     norm_names = list(norms) if norms else list(get_case(case).norms)
     unknown = [n for n in norm_names if n not in get_case(case).study_norms()]
     if unknown:
@@ -420,12 +833,16 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
                         f"known: {', '.join(get_case(case).study_norms())}")
     specs = build_specs(case, labels, nx=nx, dp=dp, t_end=t_end, params=params, seed=seed)
     window = check_window_for([s for lab in labels for s in specs[lab]], window)
-    tasks = [(s, backend) for lab in labels for s in specs[lab]]
-    results = run_many(tasks, out, executor=executor, cache=cache, source=source,
-                       progress_factory=progress_factory, on_run=on_run)
-    runs: dict[str, list[RunResult]] = {}
-    i = 0
-    for lab in labels:
-        runs[lab] = results[i:i + len(specs[lab])]
-        i += len(specs[lab])
-    return finish_comparison(case, labels, runs, norm_names, out, plots, window=window)
+    refused = plan_runs(codes, labels, specs)
+    todo = [(c, lab, i) for c in codes for lab in labels for i in range(len(specs[lab]))
+            if (c, lab, i) not in refused]
+    if not todo:
+        raise HarnessError("nothing to run: " + "; ".join(refusal_lines(refused, specs)))
+    results = run_many([(specs[lab][i], c) for c, lab, i in todo], out, executor=executor,
+                       cache=cache, source=source, progress_factory=progress_factory,
+                       on_run=on_run)
+    got = dict(zip(todo, results))
+    runs = {(c, lab): [got.get((c, lab, i)) for i in range(len(specs[lab]))]
+            for c in codes for lab in labels}
+    return finish_comparison(case, labels, runs, norm_names, out, plots, window=window,
+                             backends=codes, specs=specs, refused=refused)

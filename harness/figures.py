@@ -10,6 +10,7 @@ module only draws it.
   the fitted ``C dp^p`` with its 95 % confidence band and a slope-one reference
   (the paper's Figs. 3-4);
 * :func:`probe_series` -- probe time series against theory, settled window shaded;
+  one code's or several codes' on one axis;
 * :func:`particle_snapshot` -- particles coloured by speed and by pressure with
   fluid, free-surface, wall and piston particles told apart (the paper's Fig. 2);
 * :func:`taylor_green_decay` -- peak speed against ``U e^{bt}``;
@@ -34,6 +35,7 @@ from matplotlib.lines import Line2D
 __all__ = [
     "ConvergenceSeries",
     "DecaySeries",
+    "ProbeLine",
     "ThroughputSeries",
     "benchmark_medians",
     "convergence",
@@ -181,18 +183,36 @@ def convergence(title: str, ylabel: str, series: Sequence[ConvergenceSeries]) ->
 # probes
 # --------------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class ProbeLine:
+    """One code's series on a probe panel: its label, sample times and values."""
+
+    label: str
+    t: np.ndarray
+    values: np.ndarray
+
+
 def probe_series(title: str, t: np.ndarray, panels: Sequence[dict],
                  window: tuple[float, float] | None = None) -> Figure:
     """Probe time series against theory.
 
     *panels* is a list of rows; each row is a dict with ``label`` (y axis),
-    ``columns`` (a list of ``(column title, simulated, reference)``).
-    The settled window ``(start, end)`` is shaded when given.
+    ``columns`` (a list of ``(column title, simulated, reference)``). ``simulated``
+    is one array on the times *t*, or a sequence of :class:`ProbeLine` (several codes
+    on one axis, each on its own times, each in its own colour); ``reference`` is on
+    *t* (or None). The settled window ``(start, end)`` is shaded when given.
     """
     nrows = len(panels)
     ncols = max(len(r["columns"]) for r in panels)
     t = np.asarray(t, float)
     t0, t1 = (float(np.nanmin(t)), float(np.nanmax(t))) if t.size else (0.0, 1.0)
+    for row in panels:  # several codes: the axis spans every code's times
+        for _, sim, _ in row["columns"]:
+            if not isinstance(sim, np.ndarray) and sim is not None:
+                for line in sim:
+                    lt = np.asarray(line.t, float)
+                    if lt.size:
+                        t0, t1 = min(t0, float(np.nanmin(lt))), max(t1, float(np.nanmax(lt)))
     shade = None
     if window is not None and window[0] < t1 and window[1] > t0:
         shade = (max(window[0], t0), min(window[1], t1))
@@ -211,7 +231,15 @@ def probe_series(title: str, t: np.ndarray, panels: Sequence[dict],
                            label="settled window")
             if ref is not None:
                 ax.plot(t, ref, color="k", ls="--", lw=1.1, label="theory")
-            ax.plot(t, sim, color="tab:blue", lw=1.1, label="SPH")
+            if isinstance(sim, np.ndarray) or sim is None:
+                if sim is not None:
+                    ax.plot(t, sim, color="tab:blue", lw=1.1, label="SPH")
+            else:
+                cols = _colours(len(sim))
+                for k, line in enumerate(sim):
+                    ax.plot(np.asarray(line.t, float), np.asarray(line.values, float),
+                            color=cols[k], lw=1.0, ls=_LINESTYLES[k % len(_LINESTYLES)],
+                            label=line.label)
             if r == 0:
                 ax.set_title(head, fontsize=10)
             if c == 0:

@@ -13,6 +13,11 @@ dataclass. The formulas and their check values are written out in
   grid convergence index (GCI) for three grids with a constant ratio ``r``;
   :func:`gci_two_grid` for two grids and an assumed order.
 * :func:`cost_exponent` -- the exponent ``a`` of ``time ~ N^a``.
+* :func:`l1_difference`, :func:`l1_speed_difference`, :func:`pressure_l1_difference`
+  -- code-to-code differences: two solutions of the same problem compared with each
+  other, normalised as eq. (22) against theory (the same denominator), so a
+  difference reads on the scale of each code's error; :func:`resample_onto` puts
+  two time series on common sample times first.
 
 The analysis of a wave signal at a probe (harmonic amplitude and phase, the
 running one-period mean, the incident/reflected split) lives beside the
@@ -37,11 +42,15 @@ __all__ = [
     "fit_order",
     "float_arrays",
     "gci_two_grid",
+    "l1_difference",
     "l1_relative",
     "l1_speed",
+    "l1_speed_difference",
     "linf_peak_decay",
     "pairwise_valid",
     "pressure_l1",
+    "pressure_l1_difference",
+    "resample_onto",
     "three_grid",
 ]
 
@@ -155,6 +164,90 @@ def pressure_l1(p_ref, p) -> float:
     dref = p_ref - np.mean(p_ref)
     dnum = p - np.mean(p)
     return _ratio(np.sum(np.abs(dnum - dref)), np.sum(np.abs(dref)), "pressure_l1")
+
+
+# --------------------------------------------------------------------------
+# code-to-code differences
+# --------------------------------------------------------------------------
+
+def l1_difference(ref, a, b) -> float:
+    """Code-to-code L1 difference normalised as eq. (22): ``sum |b - a| / sum |ref|``.
+
+    ``a`` and ``b`` are two solutions at the same samples, ``ref`` the analytical
+    reference there; the sums run over the samples where none of the three is NaN,
+    so ``l1_difference(ref, ref, b) == l1_relative(ref, b)`` and the triangle
+    inequality ``|L1(a) - L1(b)| <= diff <= L1(a) + L1(b)`` holds. Raises ValueError
+    as :func:`l1_relative` does.
+    """
+    names = ("ref", "a", "b")
+    ref, a, b = pairwise_valid(names, float_arrays(names, (ref, a, b)))
+    return _ratio(np.sum(np.abs(b - a)), np.sum(np.abs(ref)), "l1_difference")
+
+
+def l1_speed_difference(u_ref, w_ref, ua, wa, ub, wb) -> float:
+    """``sum |v_b - v_a| / sum |v_ref|`` with the Euclidean norm of the vector
+    difference (the code-to-code form of :func:`l1_speed`)."""
+    names = ("u_ref", "w_ref", "ua", "wa", "ub", "wb")
+    u_ref, w_ref, ua, wa, ub, wb = pairwise_valid(
+        names, float_arrays(names, (u_ref, w_ref, ua, wa, ub, wb)))
+    return _ratio(np.sum(np.hypot(ub - ua, wb - wa)), np.sum(np.hypot(u_ref, w_ref)),
+                  "l1_speed_difference")
+
+
+def pressure_l1_difference(p_ref, pa, pb) -> float:
+    """``sum |(p_b - mean p_b) - (p_a - mean p_a)| / sum |p_ref - mean p_ref|`` (the
+    code-to-code form of :func:`pressure_l1`: each mean removed first)."""
+    names = ("p_ref", "pa", "pb")
+    p_ref, pa, pb = pairwise_valid(names, float_arrays(names, (p_ref, pa, pb)))
+    da, db = pa - np.mean(pa), pb - np.mean(pb)
+    return _ratio(np.sum(np.abs(db - da)), np.sum(np.abs(p_ref - np.mean(p_ref))),
+                  "pressure_l1_difference")
+
+
+#: sample times closer than this (relative to the sampling interval) are the same time
+SAME_TIME_RTOL = 1e-6
+
+
+def resample_onto(t, t_b, b) -> tuple[np.ndarray, np.ndarray, bool]:
+    """A series ``b`` sampled at ``t_b``, at the times ``t``: ``(inside, values,
+    interpolated)``.
+
+    ``inside`` marks the times of ``t`` within the span of ``t_b``; ``values`` are
+    ``b`` at ``t[inside]``. When each of those times is also a time of ``t_b``
+    (within :data:`SAME_TIME_RTOL` of ``t``'s sampling interval) the samples are
+    taken as they are (``interpolated`` False); otherwise ``b`` is interpolated
+    linearly between its neighbouring samples (``interpolated`` True; a NaN sample
+    that is used gives NaN). Raises ValueError for times and values of different
+    lengths, times that do not increase, or series that do not overlap.
+    """
+    t, t_b, b = (np.asarray(v, dtype=float) for v in (t, t_b, b))
+    if t_b.ndim != 1 or t_b.shape != b.shape:
+        raise ValueError(f"{b.size} values for {t_b.size} sample times")
+    for name, tt in (("t", t), ("t_b", t_b)):
+        if tt.ndim != 1 or tt.size == 0:
+            raise ValueError(f"'{name}' must be a non-empty one-dimensional array")
+        if np.any(np.diff(tt) <= 0):
+            raise ValueError(f"'{name}': sample times must increase")
+    step = float(np.min(np.diff(t))) if t.size > 1 else 1.0
+    tol = SAME_TIME_RTOL * step
+    inside = (t >= t_b[0] - tol) & (t <= t_b[-1] + tol)
+    if not inside.any():
+        raise ValueError(f"the series do not overlap in time ({t[0]:g}..{t[-1]:g} s "
+                         f"against {t_b[0]:g}..{t_b[-1]:g} s)")
+    tt = t[inside]
+    j = np.clip(np.searchsorted(t_b, tt), 0, t_b.size - 1)
+    jl = np.clip(j - 1, 0, t_b.size - 1)
+    near = np.where(np.abs(t_b[jl] - tt) < np.abs(t_b[j] - tt), jl, j)
+    if np.all(np.abs(t_b[near] - tt) <= tol):
+        return inside, b[near], False
+    if t_b.size == 1:
+        raise ValueError("one sample cannot be interpolated onto other times")
+    hi = np.clip(np.searchsorted(t_b, tt, side="right"), 1, t_b.size - 1)
+    lo = hi - 1
+    f = np.clip((tt - t_b[lo]) / (t_b[hi] - t_b[lo]), 0.0, 1.0)
+    vals = b[lo] + f * (b[hi] - b[lo])
+    vals = np.where(f == 0.0, b[lo], np.where(f == 1.0, b[hi], vals))
+    return inside, vals, True
 
 
 # --------------------------------------------------------------------------

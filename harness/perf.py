@@ -1,37 +1,67 @@
 """Performance study: throughput, phase times, peak memory and cost exponent.
 
-``sph-harness perf CASE --backends numba,numba_parallel --sizes 64,128,256`` runs
-each backend x scheme x size for ``--steps`` time steps (``max_steps``, the
-ordinary variable time step) and measures
+``sph-harness perf CASE --backends numba,numba_parallel,dualsphysics --sizes 0.04,0.02
+--threads 1,2`` runs each backend x thread count x scheme x size for ``--steps`` time
+steps (``max_steps``, the ordinary variable time step) and measures
 
-* ``throughput`` -- particle-steps per second, N x steps / wall time of the
-  backend's ``run`` (setup of the arrays, the time loop and the Dataset it returns;
-  not the case's particle generation), the same definition as a run file's;
-* ``time_per_step`` and its split into the phases the backend reports in its run
-  attributes (``time_neighbours``: cell lists and neighbour table with its kernel
-  values; ``time_renormalisation``: B of eq. (4), kernel sums, Laplacian weights
-  and velocity gradients; ``time_forces``: equation of state, wall pressure and
-  the interaction loop; ``time_integration``: predictor, corrector, shifting,
-  boundaries), per step; ``time_other`` is the rest (time-step control, checks,
-  snapshots, Python overhead). A backend that reports no phases gets NaN;
+* ``throughput`` -- particle-steps per second, N x steps / ``solver_time``. For an
+  in-process backend ``solver_time`` is the wall time of the backend's ``run``
+  (setup of the arrays, the time loop and the Dataset it returns; not the case's
+  particle generation), the same definition as a run file's. For an external
+  engine (a backend whose result carries ``engine_simulation_runtime``, e.g.
+  ``dualsphysics``) N and the steps are the engine's own (its particles, the step
+  count of its log) and ``solver_time`` is the engine's own solver time from its
+  log; the start-up (``time_startup``: case generation, e.g. GenCase, and the
+  solver process's start and load, the solver's wall time less its simulation
+  time) and the file conversion (``time_conversion``: writing the engine's input,
+  reading its output back into the result Dataset) are reported beside it, and
+  ``throughput_wall`` = N x steps / the whole run's wall time includes them
+  (``timing_source`` says which clock the throughput is from);
+* ``time_per_step`` = ``solver_time`` / steps and its split into the phases the
+  backend reports in its run attributes (``time_neighbours``: cell lists and
+  neighbour table with its kernel values; ``time_renormalisation``: B of eq. (4),
+  kernel sums, Laplacian weights and velocity gradients; ``time_forces``: equation
+  of state, wall pressure and the interaction loop; ``time_integration``:
+  predictor, corrector, shifting, boundaries), per step; ``time_other`` is the rest
+  (time-step control, checks, snapshots, Python overhead). A backend that reports
+  no phases (an external engine) gets NaN;
 * ``peak_memory`` -- the peak of the memory allocated through Python and numpy
   during the run (``tracemalloc``, started just before ``run``: the particle
   state, neighbour table, scratch arrays and the returned Dataset). It leaves out
   temporaries allocated inside compiled code (numba's own allocator, e.g. the
-  counting sort's 3 N integers) and device memory. ``max_rss`` is the process's
-  resident-set high-water mark (``resource.getrusage``) after the run, which only
-  grows, for orientation;
-* ``cpu_time`` -- the process CPU time of the run (all threads) and ``load_1min``
-  the 1-minute load average before it, because a shared machine's wall times are
-  only as good as its idleness;
-* the cost exponent a of time per step ~ N^a per backend and scheme
-  (:func:`harness.metrics.cost_exponent`) and the speed-up over the first backend.
+  counting sort's 3 N integers), device memory and a child process's memory (an
+  external engine's). ``max_rss`` is the process's resident-set high-water mark
+  (``resource.getrusage``) after the run, which only grows, for orientation;
+* ``cpu_time`` -- the process CPU time of the run (all threads; not a child
+  process's) and ``load_1min`` the 1-minute load average before it, because a
+  shared machine's wall times are only as good as its idleness;
+* ``threads`` -- the threads the backend used (its ``threads`` or
+  ``engine_threads`` attribute, else 1), along ``threads_requested``: each value
+  of ``--threads`` is given to every backend as the scheme parameter ``threads``
+  (``numba_parallel``'s thread count, ``dualsphysics``'s ``-ompthreads``; the
+  single-threaded ``numba`` ignores it). A thread count a backend does not honour
+  (it used as many threads as at an earlier count) is timed once: the later
+  points are ``skipped`` with the reason;
+* the cost exponent a of time per step ~ N^a per backend, thread count and scheme
+  (:func:`harness.metrics.cost_exponent`), the speed-up over the first backend at
+  the same thread count and ``thread_speedup`` over the first thread count.
 
-Before the timed runs each backend and scheme runs two steps at the smallest size
-(numba compiles or loads its cache then). ``--repeat R`` keeps the fastest of R
-runs, made in R rounds over every scheme, size and backend (backends innermost), so
-that the speed-up compares runs made seconds apart. The result is a netCDF file of
-kind ``perf`` (dims backend x scheme x size) that ``sph-harness report`` reads, and
+Steps and end time. Every backend is given ``max_steps`` = ``--steps`` and an end
+time ``t_end`` = :data:`T_END_STEPS` x steps x ``dt_bound``, ``dt_bound`` = CFL h / c0
+(or ``dt_fixed``), an upper bound of the time step of every scheme here, so the run
+ends by its step count, not by its end time; a backend that did not honour
+``max_steps`` would still end within that short simulated time, and its throughput
+is from the steps it reports. The ``dualsphysics`` backend passes ``max_steps`` to the
+solver as ``-nsteps:N``, and the short end time keeps its motion file and its PART
+files (every t_end / 50 = steps x dt_bound, so none inside the timed steps) small.
+
+Before the timed runs each backend, thread count and scheme runs two steps at the
+smallest size (numba compiles or loads its cache then). ``--repeat R`` keeps the
+fastest of R runs, made in R rounds over every scheme, size, thread count and
+backend (backends innermost), so that the speed-up compares runs made seconds
+apart. A backend x scheme that the backend's ``check`` refuses is left out (status
+``refused``, listed once). The result is a netCDF file of kind ``perf`` (dims
+backend x threads_requested x scheme x size) that ``sph-harness report`` reads, and
 PNG plots beside it.
 """
 
@@ -39,6 +69,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import resource
 import sys
 import time
@@ -50,9 +81,10 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import xarray as xr
 
-from . import metrics, storage
+from . import metrics, registry, storage
+from .backend_choice import parse_list
 from .cases import get_case
-from .cli_types import SetAction, assignment, positive_int
+from .cli_types import SetAction, assignment, comma_list, positive_int
 from .errors import HarnessError, SpecError
 from .registry import get_backend
 from .resolve import make_spec
@@ -60,6 +92,12 @@ from .spec import RunSpec
 
 PHASES = ("neighbours", "renormalisation", "forces", "integration")
 DEFAULT_OUT = Path("reports") / "perf"
+#: the end time of a timed run, in steps of the time-step bound CFL h / c0 (see the module)
+T_END_STEPS = 50
+#: the attribute that marks an external engine's result and holds its own solver time
+ENGINE_SOLVER_TIME = "engine_simulation_runtime"
+#: statuses of points that were not timed on purpose (not failures)
+NOT_TIMED = ("skipped", "refused")
 
 
 @dataclass
@@ -68,6 +106,8 @@ class PerfResult:
     path: Path | None
     table: str
     figures: list[Path] = field(default_factory=list)
+    #: points left out: refused by a backend's check, or a thread count it ignores
+    notes: list[str] = field(default_factory=list)
 
 
 def parse_sizes(text: str | Sequence[Any]) -> tuple[str, list[float]]:
@@ -81,11 +121,34 @@ def parse_sizes(text: str | Sequence[Any]) -> tuple[str, list[float]]:
     return "dp", values
 
 
+def dt_bound(spec: RunSpec, problem) -> float:
+    """An upper bound of the time step: ``dt_fixed``, else CFL h / c0 (every scheme's
+    acoustic limit, ``backends.sph.equations.time_step``, is at most that)."""
+    fixed = float(spec.scheme_params.get("dt_fixed", 0.0) or 0.0)
+    if fixed > 0:
+        return fixed
+    return float(spec.scheme_params["cfl"]) * float(problem.h) / float(problem.c0)
+
+
 def _spec(case: str, scheme: str, key: str, size, steps: int, params: Mapping[str, Any],
           seed: int) -> RunSpec:
-    t_end = 1e4  # never reached: max_steps ends the run
+    """The timed spec: ``max_steps`` = steps and t_end = T_END_STEPS x steps x dt_bound."""
+    over = {**params, "max_steps": steps}
+    probe = make_spec(case, scheme, t_end=1.0, output_times=[0.0], probe_interval=1.0,
+                      overrides=over, seed=seed, **{key: size})
+    t_end = T_END_STEPS * steps * dt_bound(probe, get_case(case).build(probe))
     return make_spec(case, scheme, t_end=t_end, output_times=[0.0], probe_interval=t_end,
-                     overrides={**params, "max_steps": steps}, seed=seed, **{key: size})
+                     overrides=over, seed=seed, **{key: size})
+
+
+def _threads_used(a: Mapping[str, Any]) -> float:
+    for k in ("threads", "engine_threads"):
+        if k in a:
+            try:
+                return float(a[k])
+            except (TypeError, ValueError):
+                pass
+    return 1.0
 
 
 def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
@@ -106,14 +169,27 @@ def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
         tracemalloc.stop()
     a = ds.attrs
     steps = int(a.get("steps", 0))
-    out = {"n_particles": problem.n, "steps": steps, "wall_time": wall, "cpu_time": cpu,
-           "peak_memory": float(peak),
+    n = float(a.get("n_particles", problem.n))  # an external engine's own particles
+    external = ENGINE_SOLVER_TIME in a
+    out = {"n_particles": n, "harness_n_particles": float(problem.n), "steps": steps,
+           "wall_time": wall, "cpu_time": cpu, "peak_memory": float(peak),
            "max_rss": float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024.0,
            "load_1min": load, "status": str(a.get("status", "ok")),
-           "threads": float(a.get("threads", 1))}
+           "threads": _threads_used(a), "external": external}
+    if external:
+        solver = float(a[ENGINE_SOLVER_TIME])
+        gencase = float(a.get("engine_gencase_wall_time", 0.0) or 0.0)
+        solver_wall = float(a.get("engine_solver_wall_time", solver))
+        out["time_startup"] = gencase + max(solver_wall - solver, 0.0)
+        out["time_conversion"] = max(wall - gencase - solver_wall, 0.0)
+    else:
+        solver = wall
+        out["time_startup"] = out["time_conversion"] = math.nan
+    out["solver_time"] = solver
     per = steps if steps else math.nan
-    out["time_per_step"] = wall / per
-    out["throughput"] = problem.n * steps / wall if wall > 0 else math.nan
+    out["time_per_step"] = solver / per
+    out["throughput"] = n * steps / solver if solver > 0 else math.nan
+    out["throughput_wall"] = n * steps / wall if wall > 0 else math.nan
     known = 0.0
     for ph in PHASES:
         v = a.get(f"time_{ph}")
@@ -123,14 +199,56 @@ def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
     return out
 
 
+def _labels(backends: str | Sequence[str]) -> list[str]:
+    """Backend labels, each once, in the registry's canonical form where it has one."""
+    text = backends if isinstance(backends, str) else ",".join(str(b) for b in backends)
+    canon = getattr(registry, "canonical_label", None)
+    out: list[str] = []
+    for choice in parse_list(text):
+        label = canon(choice.label) if canon is not None else choice.label
+        if label not in out:
+            out.append(label)
+    return out
+
+
+def _thread_counts(threads, params: dict) -> list[int]:
+    if threads is None:
+        return [int(float(params.get("threads", 0) or 0))]
+    if "threads" in params:
+        raise SpecError("give the thread counts once: --threads or --set threads, not both")
+    items = threads.split(",") if isinstance(threads, str) else list(threads)
+    out: list[int] = []
+    for t in items:
+        if str(t).strip() == "":
+            continue
+        try:
+            v = int(str(t).strip())
+        except ValueError:
+            v = -1
+        if v < 0:
+            raise SpecError(f"--threads: {t!r} is not a thread count (an integer >= 0; "
+                            "0: the backend's default)")
+        if v in out:
+            raise SpecError(f"--threads: {v} is given twice")
+        out.append(v)
+    if not out:
+        raise SpecError("--threads needs at least one thread count")
+    return out
+
+
+def _safe(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-")
+
+
 def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *,
          schemes: str | Sequence[str] = ("standard",), steps: int = 30,
          params: Mapping[str, Any] | None = None, repeat: int = 1, seed: int = 0,
+         threads: str | Sequence[int] | None = None,
          out: str | Path | None = DEFAULT_OUT, plots: bool = True,
          progress=None) -> PerfResult:
-    """Time every backend x scheme x size (see the module); write the perf file."""
-    names = [b.strip() for b in (backends.split(",") if isinstance(backends, str) else backends)
-             if b.strip()]
+    """Time every backend x thread count x scheme x size (see the module); write the
+    perf file."""
+    names = _labels(backends)
     schemes = [s.strip() for s in (schemes.split(",") if isinstance(schemes, str) else schemes)
                if s.strip()]
     if not names or not schemes:
@@ -140,60 +258,123 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     if int(steps) < 1 or int(repeat) < 1:
         raise SpecError("--steps and --repeat must be positive integers")
     params = dict(params or {})
-    specs = {(s, v): _spec(case, s, key, v, int(steps), params, seed)
-             for s in schemes for v in values}
-    for b in names:  # refuse before any work
-        be = get_backend(b)
-        for s in specs.values():
-            be.check(s)
+    counts = _thread_counts(threads, params)
 
-    shape = (len(names), len(schemes), len(values))
+    def with_threads(t: int) -> dict:
+        return {**params, "threads": t} if threads is not None else params
+
+    specs = {(s, v, t): _spec(case, s, key, v, int(steps), with_threads(t), seed)
+             for s in schemes for v in values for t in counts}
+    # refuse before any work: a backend x scheme its check refuses is left out, listed
+    refused: dict[tuple[str, str], str] = {}
+    first_error = None
+    for b in names:
+        be = get_backend(b)
+        ok, why = be.available()
+        if not ok:
+            raise HarnessError(f"backend '{b}' is not available here: {why}")
+        for (s, v, t), sp in specs.items():
+            if (b, s) in refused:
+                continue
+            try:
+                be.check(sp)
+            except HarnessError as exc:
+                refused[(b, s)] = " ".join(str(exc).split())
+                first_error = first_error or exc
+    if len(refused) == len(names) * len(schemes):
+        raise first_error
+    notes = [f"{b} does not run {s}: {why}" for (b, s), why in refused.items()]
+
+    nb, nt, ns, nv = len(names), len(counts), len(schemes), len(values)
+    shape = (nb, nt, ns, nv)
     num = {k: np.full(shape, np.nan) for k in (
-        "throughput", "time_per_step", *(f"time_{p}" for p in PHASES), "time_other",
-        "peak_memory", "max_rss", "n_particles", "steps", "wall_time", "cpu_time",
+        "throughput", "throughput_wall", "time_per_step", *(f"time_{p}" for p in PHASES),
+        "time_other", "solver_time", "time_startup", "time_conversion", "peak_memory",
+        "max_rss", "n_particles", "harness_n_particles", "steps", "wall_time", "cpu_time",
         "load_1min", "threads")}
     status = np.full(shape, "", dtype=object)
-    for b in names:  # compile or load numba's cache outside the timed runs
-        for s in schemes:
-            _time_one(b, _spec(case, s, key, values[0], 2, params, seed))
+    reason = np.full(shape, "", dtype=object)
+    source = np.full(shape, "", dtype=object)
+    for (b, s), why in refused.items():
+        status[names.index(b), :, schemes.index(s), :] = "refused"
+        reason[names.index(b), :, schemes.index(s), :] = why
+    # compile or load numba's cache outside the timed runs; find the thread counts a
+    # backend does not honour (it uses as many threads as at an earlier count)
+    same_as: dict[tuple[int, int, int], int] = {}  # a skipped count -> the one timed
+    for ib, b in enumerate(names):
+        for isch, s in enumerate(schemes):
+            if (b, s) in refused:
+                continue
+            seen: dict[float, int] = {}
+            for it, t in enumerate(counts):
+                w = _time_one(b, _spec(case, s, key, values[0], 2, with_threads(t), seed))
+                used = w["threads"]
+                if used in seen:
+                    status[ib, it, isch, :] = "skipped"
+                    reason[ib, it, isch, :] = (
+                        f"{b} used {used:g} thread(s) when asked for {t}, as when asked for "
+                        f"{counts[seen[used]]}: timed once")
+                    notes.append(f"{b} {s} threads={t}: {reason[ib, it, isch, 0]}")
+                    same_as[(ib, it, isch)] = seen[used]
+                else:
+                    seen[used] = it
     # repeat rounds outermost and the backends innermost, so that a shared machine's
     # drift (measured here: +-30 % over minutes) falls on every backend alike and the
     # speed-ups compare runs made seconds apart
-    best: dict[tuple[int, int, int], dict[str, float]] = {}
+    best: dict[tuple[int, int, int, int], dict[str, float]] = {}
     for rnd in range(int(repeat)):
         for isch, s in enumerate(schemes):
             for iv, v in enumerate(values):
-                for ib, b in enumerate(names):
-                    r = _time_one(b, specs[(s, v)])
-                    top = best.get((ib, isch, iv))
-                    if top is None or r["wall_time"] < top["wall_time"]:
-                        best[(ib, isch, iv)] = top = r
-                    if rnd == int(repeat) - 1:  # the point is final: store and report it
-                        for k in num:
-                            num[k][ib, isch, iv] = top[k]
-                        status[ib, isch, iv] = top["status"]
-                        if progress is not None:
-                            progress(b, s, v, top)
+                for it, t in enumerate(counts):
+                    for ib, b in enumerate(names):
+                        idx = (ib, it, isch, iv)
+                        if status[idx] in NOT_TIMED:
+                            continue
+                        r = _time_one(b, specs[(s, v, t)])
+                        top = best.get(idx)
+                        if top is None or r["wall_time"] < top["wall_time"]:
+                            best[idx] = top = r
+                        if rnd == int(repeat) - 1:  # the point is final: store and report it
+                            for k in num:
+                                num[k][idx] = top[k]
+                            status[idx] = top["status"]
+                            source[idx] = "engine log" if top["external"] else "harness"
+                            if progress is not None:
+                                progress(b, s, v, {**top, "threads_requested": t})
 
-    expo = np.full(shape[:2], np.nan)
-    expo_se = np.full(shape[:2], np.nan)
-    for ib in range(len(names)):
-        for isch in range(len(schemes)):
-            n, t = num["n_particles"][ib, isch], num["time_per_step"][ib, isch]
-            good = np.isfinite(t) & (t > 0) & (status[ib, isch] == "ok")
-            if np.unique(n[good]).size >= 2:
-                try:
-                    fit = metrics.cost_exponent(n[good], t[good])
-                    expo[ib, isch], expo_se[ib, isch] = fit.order, fit.stderr
-                except ValueError:
-                    pass
-    speedup = num["time_per_step"][:1] / num["time_per_step"]
+    expo = np.full(shape[:3], np.nan)
+    expo_se = np.full(shape[:3], np.nan)
+    for ib in range(nb):
+        for it in range(nt):
+            for isch in range(ns):
+                n, tps = num["n_particles"][ib, it, isch], num["time_per_step"][ib, it, isch]
+                good = np.isfinite(tps) & (tps > 0) & (status[ib, it, isch] == "ok")
+                if np.unique(n[good]).size >= 2:
+                    try:
+                        fit = metrics.cost_exponent(n[good], tps[good])
+                        expo[ib, it, isch], expo_se[ib, it, isch] = fit.order, fit.stderr
+                    except ValueError:
+                        pass
+    # the reference of the speed-ups: where a count was timed once, its time stands for it
+    tps = num["time_per_step"].copy()
+    for (ib, it, isch), it0 in same_as.items():
+        tps[ib, it, isch] = tps[ib, it0, isch]
+    speedup = tps[:1] / num["time_per_step"]
+    thread_speedup = tps[:, :1] / num["time_per_step"]
 
-    dims = ("backend", "scheme", "size")
+    dims = ("backend", "threads_requested", "scheme", "size")
     meta = {
-        "throughput": ("s-1", "throughput in particle-steps per second: N x steps / wall "
-                              "time of the backend's run"),
-        "time_per_step": ("s", "wall time per time step"),
+        "throughput": ("s-1", "throughput in particle-steps per second: N x steps / "
+                              "solver_time"),
+        "throughput_wall": ("s-1", "N x steps / wall time of the backend's whole run "
+                                   "(with an external engine's start-up and conversion)"),
+        "time_per_step": ("s", "solver_time per time step"),
+        "solver_time": ("s", "the time the throughput is over: the wall time of the "
+                             "backend's run, or an external engine's own solver time"),
+        "time_startup": ("s", "external engine: case generation and the solver process's "
+                              "start and load (per run, not per step)"),
+        "time_conversion": ("s", "external engine: writing its input and reading its output "
+                                 "into the result (per run, not per step)"),
         "time_neighbours": ("s", "per step: cell lists and neighbour table with kernel values"),
         "time_renormalisation": ("s", "per step: B matrix of eq. (4), kernel sums, Laplacian "
                                       "weights, velocity gradient"),
@@ -202,74 +383,137 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "time_other": ("s", "per step: the rest (time step, checks, snapshots, Python)"),
         "peak_memory": ("bytes", "tracemalloc peak of Python/numpy allocations during the run"),
         "max_rss": ("bytes", "process resident-set high-water mark after the run"),
-        "n_particles": ("1", "particles"),
-        "steps": ("1", "time steps timed"),
+        "n_particles": ("1", "particles (an external engine's own)"),
+        "harness_n_particles": ("1", "particles of the harness's problem"),
+        "steps": ("1", "time steps timed (an external engine's, from its log)"),
         "wall_time": ("s", "wall time of the backend's run"),
         "cpu_time": ("s", "process CPU time of the run, all threads"),
         "load_1min": ("1", "1-minute load average before the run"),
         "threads": ("1", "threads the backend used"),
     }
     data = {k: (dims, v, {"units": meta[k][0], "long_name": meta[k][1]}) for k, v in num.items()}
-    data["status"] = (dims, status.astype(str))
+    data["status"] = (dims, status.astype(str), {
+        "long_name": "ok, diverged; skipped: a thread count the backend does not honour; "
+                     "refused: the backend's check refused the scheme"})
+    data["reason"] = (dims, reason.astype(str))
+    data["timing_source"] = (dims, source.astype(str), {
+        "long_name": "harness: the backend's run timed in this process; engine log: the "
+                     "external engine's own steps and solver time"})
     data["speedup"] = (dims, speedup, {"units": "1", "long_name":
                                        f"time per step of {names[0]} / time per step"})
-    data["cost_exponent"] = (("backend", "scheme"), expo, {
+    data["thread_speedup"] = (dims, thread_speedup, {
+        "units": "1", "long_name": f"time per step at {counts[0]} threads requested / time "
+                                   "per step"})
+    data["cost_exponent"] = (dims[:3], expo, {
         "units": "1", "long_name": "a of time per step ~ N^a (least squares in log-log)"})
-    data["cost_exponent_stderr"] = (("backend", "scheme"), expo_se, {"units": "1"})
+    data["cost_exponent_stderr"] = (dims[:3], expo_se, {"units": "1"})
     size_attrs = {"long_name": "particles per side" if key == "nx" else "particle spacing",
                   "units": "1" if key == "nx" else "m"}
     ds = xr.Dataset(data, coords={
-        "backend": np.array(names).astype(str), "scheme": np.array(schemes).astype(str),
+        "backend": np.array(names).astype(str),
+        "threads_requested": ("threads_requested", np.asarray(counts, np.int64), {
+            "long_name": "threads asked of every backend (scheme parameter threads; 0: the "
+                         "backend's default)"}),
+        "scheme": np.array(schemes).astype(str),
         "size": ("size", np.asarray(values, float), size_attrs)})
     ds.attrs.update({
         "title": f"sph-harness perf: {case}", "case": case, "size_kind": key,
         "steps_requested": int(steps), "repeat": int(repeat), "cpu_count": os.cpu_count() or 0,
+        "t_end_rule": f"t_end = {T_END_STEPS} x steps x CFL h / c0 (or dt_fixed); every "
+                      "backend is given max_steps = steps",
         "memory_method": "tracemalloc peak during the backend's run (Python/numpy "
-                         "allocations; not numba-internal temporaries); max_rss: "
-                         "getrusage ru_maxrss",
-        "timing_note": "wall times on a possibly shared machine; see load_1min and cpu_time",
+                         "allocations; not numba-internal temporaries, not a child "
+                         "process); max_rss: getrusage ru_maxrss",
+        "timing_note": "wall times on a possibly shared machine; see load_1min and cpu_time; "
+                       "an external engine's throughput is from its own log "
+                       "(timing_source)",
+        "notes": "\n".join(notes),
         "params_json": str({k: v for k, v in sorted(params.items())}),
-        **{f"spec_hash_{s}_{v:g}": sp.content_hash() for (s, v), sp in specs.items()},
+        # attribute names of letters, digits and underscores (CF 2.3): 0.04 -> 0p04
+        **{f"spec_hash_{s}_{f'{v:g}'.replace('.', 'p').replace('-', 'm')}_t{t}":
+           sp.content_hash() for (s, v, t), sp in specs.items()},
     })
     table = format_table(ds)
     path, figures = None, []
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        tag = "_".join(names)
-        stem = f"perf_{case}_{tag}_{key}{'-'.join(f'{v:g}' for v in values)}"
+        tag = "_".join(_safe(b) for b in names)
+        thr = "" if threads is None else "_threads" + "-".join(str(t) for t in counts)
+        stem = f"perf_{case}_{tag}_{key}{'-'.join(f'{v:g}' for v in values)}{thr}"
         path = storage.write_result(ds, out / f"{stem}.nc", "perf")
         if plots:
             figures = write_plots(ds, out, stem)
-    return PerfResult(ds, path, table, figures)
+    return PerfResult(ds, path, table, figures, notes)
+
+
+def _ms(v: float) -> str:
+    return "-" if not math.isfinite(v) else f"{v * 1e3:.2f}"
+
+
+def _s(v: float) -> str:
+    return "-" if not math.isfinite(v) else f"{v:.2f}"
 
 
 def format_table(ds: xr.Dataset) -> str:
     key = ds.attrs.get("size_kind", "size")
-    header = ["backend", "scheme", key, "N", "steps", "pst/s", "ms/step", "nbr", "B",
-              "forces", "integ", "other", "peak MB", "speed-up", "load"]
+    header = ["backend", "thr", "scheme", key, "N", "steps", "pst/s", "ms/step", "nbr", "B",
+              "forces", "integ", "other", "start s", "conv s", "timing", "peak MB",
+              "speed-up", "load"]
     rows = []
     for b in ds["backend"].values:
-        for s in ds["scheme"].values:
-            for v in ds["size"].values:
-                r = ds.sel(backend=b, scheme=s, size=v)
-                ms = lambda name: f"{float(r[name]) * 1e3:.2f}"  # noqa: E731
-                rows.append([str(b), str(s), f"{v:g}", f"{int(r['n_particles'])}",
-                             f"{int(r['steps'])}", f"{float(r['throughput']):.3g}",
-                             ms("time_per_step"), *(ms(f"time_{p}") for p in PHASES),
-                             ms("time_other"), f"{float(r['peak_memory']) / 1e6:.1f}",
-                             f"{float(r['speedup']):.2f}", f"{float(r['load_1min']):.2f}"])
+        for t in ds["threads_requested"].values:
+            for s in ds["scheme"].values:
+                for v in ds["size"].values:
+                    r = ds.sel(backend=b, threads_requested=t, scheme=s, size=v)
+                    st = str(r["status"].values)
+                    used = float(r["threads"])
+                    thr = f"{int(t)}" + (f"/{used:g}" if math.isfinite(used) and used != t
+                                         else "")
+                    if st in NOT_TIMED:
+                        rows.append([str(b), thr, str(s), f"{v:g}", *(["-"] * 14), st])
+                        continue
+                    rows.append([str(b), thr, str(s), f"{v:g}", f"{int(r['n_particles'])}",
+                                 f"{int(r['steps'])}", f"{float(r['throughput']):.3g}",
+                                 _ms(float(r["time_per_step"])),
+                                 *(_ms(float(r[f"time_{p}"])) for p in PHASES),
+                                 _ms(float(r["time_other"])), _s(float(r["time_startup"])),
+                                 _s(float(r["time_conversion"])),
+                                 "engine" if str(r["timing_source"].values) == "engine log"
+                                 else "run",
+                                 f"{float(r['peak_memory']) / 1e6:.1f}",
+                                 f"{float(r['speedup']):.2f}", f"{float(r['load_1min']):.2f}"])
     widths = [max(len(h), *(len(c[i]) for c in rows)) for i, h in enumerate(header)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths))]
     lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
+    lines.append("thr: threads requested[/used]; timing: run = the backend's run timed here, "
+                 "engine = the external engine's own step count and solver time (start s: "
+                 "its start-up, conv s: file conversion, per run)")
     for b in ds["backend"].values:
-        for s in ds["scheme"].values:
-            a = float(ds["cost_exponent"].sel(backend=b, scheme=s))
-            se = float(ds["cost_exponent_stderr"].sel(backend=b, scheme=s))
-            txt = "-" if not math.isfinite(a) else f"{a:.3f}" + (
-                f" +- {se:.3f}" if math.isfinite(se) else "")
-            lines.append(f"cost exponent a (time per step ~ N^a), {b} / {s}: {txt}")
+        for t in ds["threads_requested"].values:
+            for s in ds["scheme"].values:
+                a = float(ds["cost_exponent"].sel(backend=b, threads_requested=t, scheme=s))
+                se = float(ds["cost_exponent_stderr"].sel(backend=b, threads_requested=t,
+                                                          scheme=s))
+                txt = "-" if not math.isfinite(a) else f"{a:.3f}" + (
+                    f" +- {se:.3f}" if math.isfinite(se) else "")
+                lines.append(f"cost exponent a (time per step ~ N^a), {b} / {int(t)} "
+                             f"threads / {s}: {txt}")
+    for note in str(ds.attrs.get("notes", "")).splitlines():
+        if note.strip():
+            lines.append(f"left out: {note}")
     return "\n".join(lines)
+
+
+def _with_threads(ds: xr.Dataset) -> xr.Dataset:
+    """A perf Dataset with the ``threads_requested`` dimension (a file from before it
+    gets it with the one value 0)."""
+    if "threads_requested" in ds.dims:
+        return ds
+    out = ds.expand_dims(threads_requested=np.array([0], np.int64)).transpose(
+        "backend", "threads_requested", ...)
+    out.attrs = dict(ds.attrs)
+    return out
 
 
 def write_plots(ds: xr.Dataset, out: Path, stem: str) -> list[Path]:
@@ -278,16 +522,20 @@ def write_plots(ds: xr.Dataset, out: Path, stem: str) -> list[Path]:
 
     from . import figures as figs
 
+    ds = _with_threads(ds)
+    many = ds.sizes["threads_requested"] > 1
     files = []
     series = []
     for b in ds["backend"].values:
-        for s in ds["scheme"].values:
-            r = ds.sel(backend=b, scheme=s)
-            ok = np.isfinite(r["throughput"].values)
-            if ok.any():
-                series.append(figs.ThroughputSeries(
-                    f"{b} · {s}", r["n_particles"].values[ok], r["throughput"].values[ok],
-                    float(r["cost_exponent"])))
+        for t in ds["threads_requested"].values:
+            for s in ds["scheme"].values:
+                r = ds.sel(backend=b, threads_requested=t, scheme=s)
+                ok = np.isfinite(r["throughput"].values) & (r["status"].values == "ok")
+                if ok.any():
+                    name = f"{b} · {int(t)} thr · {s}" if many else f"{b} · {s}"
+                    series.append(figs.ThroughputSeries(
+                        name, r["n_particles"].values[ok], r["throughput"].values[ok],
+                        float(r["cost_exponent"])))
     if series:
         fig = figs.throughput(f"{ds.attrs.get('case', '')}: throughput", series)
         p = out / f"{stem}_throughput.png"
@@ -296,13 +544,24 @@ def write_plots(ds: xr.Dataset, out: Path, stem: str) -> list[Path]:
 
     labels, parts = [], {ph: [] for ph in (*PHASES, "other")}
     for b in ds["backend"].values:
-        for s in ds["scheme"].values:
-            for v in ds["size"].values:
-                r = ds.sel(backend=b, scheme=s, size=v)
-                labels.append(f"{b}\n{s}\nN={int(r['n_particles'])}")
-                for ph in PHASES:
-                    parts[ph].append(float(r[f"time_{ph}"]) * 1e3)
-                parts["other"].append(max(float(r["time_other"]), 0.0) * 1e3)
+        for t in ds["threads_requested"].values:
+            for s in ds["scheme"].values:
+                for v in ds["size"].values:
+                    r = ds.sel(backend=b, threads_requested=t, scheme=s, size=v)
+                    if str(r["status"].values) in NOT_TIMED:
+                        continue
+                    labels.append(f"{b}\n{s}" + (f" {int(t)} thr" if many else "")
+                                  + f"\nN={int(r['n_particles'])}")
+                    known = 0.0
+                    for ph in PHASES:
+                        parts[ph].append(float(r[f"time_{ph}"]) * 1e3)
+                        known += np.nan_to_num(float(r[f"time_{ph}"]))
+                    rest = float(r["time_other"])
+                    if not math.isfinite(rest):  # no phases (an external engine): all other
+                        rest = float(r["time_per_step"]) - known
+                    parts["other"].append(max(rest, 0.0) * 1e3)
+    if not labels:
+        return files
     fig = Figure(figsize=(max(6.4, 0.75 * len(labels) + 2.0), 4.6), layout="constrained")
     ax = fig.add_subplot()
     bottom = np.zeros(len(labels))
@@ -328,11 +587,15 @@ def write_plots(ds: xr.Dataset, out: Path, stem: str) -> list[Path]:
 def add_cli_arguments(p) -> None:
     p.add_argument("case", help="verification case")
     p.add_argument("--backends", default="numba", metavar="A,B",
-                   help="comma-separated backends; the first is the speed-up reference")
+                   help="comma-separated backend labels (name or name:key=value); the first "
+                        "is the speed-up reference")
     p.add_argument("--sizes", required=True, metavar="S1,S2,...",
                    help="resolutions: integers are nx (particles per side), decimals dp (m)")
     p.add_argument("--schemes", default="standard", metavar="standard[,corrected]")
     p.add_argument("--steps", type=positive_int, default=30, help="time steps per run (30)")
+    p.add_argument("--threads", type=comma_list(str), default=None, metavar="T1,T2,...",
+                   help="thread counts given to every backend (scheme parameter threads; 0: "
+                        "the backend's default); a count a backend ignores is timed once")
     p.add_argument("--repeat", type=positive_int, default=1,
                    help="runs per point, the fastest is kept (1)")
     p.add_argument("--set", dest="params", action=SetAction, type=assignment, default=[],
@@ -349,32 +612,49 @@ def run_cli(args) -> int:
 
     def note(b, s, v, r):
         if not args.quiet:
-            print(f"  {b} {s} {v:g}: N={r['n_particles']:.0f} {r['throughput']:.3g} pst/s "
+            how = ("engine log" if r.get("external") else "run")
+            print(f"  {b} {s} {v:g} threads={r['threads_requested']} (used {r['threads']:g}): "
+                  f"N={r['n_particles']:.0f} {r['throughput']:.3g} pst/s from the {how} "
                   f"({r['status']}, load {r['load_1min']:.2f})", file=sys.stderr, flush=True)
 
     res = perf(args.case, args.backends, args.sizes, schemes=args.schemes, steps=args.steps,
-               params=dict(args.params), repeat=args.repeat, seed=args.seed, out=args.out,
-               plots=not args.no_plots, progress=note)
+               params=dict(args.params), repeat=args.repeat, seed=args.seed,
+               threads=args.threads, out=args.out, plots=not args.no_plots, progress=note)
     stream = sys.stderr if args.json else sys.stdout
     print(res.table, file=stream)
     print(f"perf file: {res.path}", file=stream)
     for f in res.figures:
         print(f"figure: {f}", file=stream)
     ds = res.dataset
-    bad = int((ds["status"].values != "ok").sum())
+    bad = int((~np.isin(ds["status"].values, ("ok",) + NOT_TIMED)).sum())
     if args.json:
         def clean(v):
             return None if not math.isfinite(v) else float(v)
+
+        def at(k, **sel):
+            return clean(float(ds[k].sel(**sel)))
         print(json.dumps({
             "file": str(res.path), "figures": [str(f) for f in res.figures],
-            "points": [{"backend": str(b), "scheme": str(s), "size": float(v),
-                        **{k: clean(float(ds[k].sel(backend=b, scheme=s, size=v)))
-                           for k in ("n_particles", "throughput", "time_per_step", "speedup",
-                                     "peak_memory")}}
-                       for b in ds["backend"].values for s in ds["scheme"].values
+            "notes": res.notes,
+            "points": [{"backend": str(b), "threads_requested": int(t), "scheme": str(s),
+                        "size": float(v),
+                        "status": str(ds["status"].sel(backend=b, threads_requested=t,
+                                                       scheme=s, size=v).values),
+                        "timing_source": str(ds["timing_source"].sel(
+                            backend=b, threads_requested=t, scheme=s, size=v).values),
+                        **{k: at(k, backend=b, threads_requested=t, scheme=s, size=v)
+                           for k in ("n_particles", "steps", "threads", "throughput",
+                                     "throughput_wall", "time_per_step", "time_startup",
+                                     "time_conversion", "speedup", "peak_memory")}}
+                       for b in ds["backend"].values
+                       for t in ds["threads_requested"].values for s in ds["scheme"].values
                        for v in ds["size"].values],
-            "cost_exponent": {f"{b}/{s}": clean(float(ds["cost_exponent"].sel(backend=b,
-                                                                               scheme=s)))
-                              for b in ds["backend"].values for s in ds["scheme"].values},
+            # keys backend/scheme, or backend/threads/scheme with several thread counts
+            "cost_exponent": {(f"{b}/{int(t)}/{s}" if ds.sizes["threads_requested"] > 1
+                               else f"{b}/{s}"): at("cost_exponent", backend=b,
+                                                      threads_requested=t, scheme=s)
+                              for b in ds["backend"].values
+                              for t in ds["threads_requested"].values
+                              for s in ds["scheme"].values},
         }))
     return 1 if bad else 0

@@ -37,11 +37,14 @@ def test_dataset_has_variant_by_dp_and_the_parameters_as_coordinates(result):
     assert list(ds["variant"].values) == ["SS", "case4"]
     np.testing.assert_allclose(ds["dp"].values, [1 / 16, 1 / 24])
     assert list(ds["nx"].values) == NX
+    # one backend: the backend axis has length one, labelled with it
+    assert list(ds["backend"].values) == ["numba"]
     for n in ("l1_speed", "l1_u", "l1_w", "l1_p", "linf_peak"):
-        assert ds[n].dims == ("variant", "dp")
+        assert ds[n].dims == ("backend", "variant", "dp")
     for k in ("order", "order_stderr", "order_ci_low", "order_ci_high"):
-        assert ds[k].dims == ("variant", "metric")
+        assert ds[k].dims == ("backend", "variant", "metric")
     assert (ds["status"].values == "ok").all()
+    assert not any(str(v).startswith("code_diff") for v in ds.data_vars)  # one code
     # the scheme and every scheme parameter of each variant, along variant
     assert list(ds["scheme"].values) == ["standard", "corrected"]
     for lab in ("SS", "case4"):
@@ -52,11 +55,13 @@ def test_dataset_has_variant_by_dp_and_the_parameters_as_coordinates(result):
     # the values are the runs' own norms
     for r in res.runs:
         lab = r.spec.variant
-        assert float(ds["l1_u"].sel(variant=lab, dp=r.spec.dp)) == r.norms["l1_u"]
+        assert float(ds["l1_u"].sel(backend="numba", variant=lab, dp=r.spec.dp)) == \
+            r.norms["l1_u"]
     # two resolutions: the order is the slope between them
-    l1 = ds["l1_u"].sel(variant="case4").values
+    l1 = ds["l1_u"].sel(backend="numba", variant="case4").values
     expect = math.log(l1[0] / l1[1]) / math.log(24 / 16)
-    assert float(ds["order"].sel(variant="case4", metric="l1_u")) == pytest.approx(expect)
+    assert float(ds["order"].sel(backend="numba", variant="case4", metric="l1_u")) == \
+        pytest.approx(expect)
     # stored as a comparison file
     stored = open_result(res.path, "comparison")
     assert stored.attrs["sph_harness_kind"] == "comparison"
@@ -74,7 +79,8 @@ def test_tables_and_figures(result):
     df = pd.read_csv(res.csv)
     assert len(df) == 2 * 5  # variants x norms
     row = df[(df["variant"] == "case4") & (df["metric"] == "l1_u")].iloc[0]
-    ds = res.dataset
+    assert row["backend"] == "numba"
+    ds = res.dataset.sel(backend="numba")
     assert row["dp=0.0625"] == pytest.approx(float(ds["l1_u"].sel(variant="case4").values[0]))
     assert row["order"] == pytest.approx(float(ds["order"].sel(variant="case4", metric="l1_u")))
     assert {"alpha", "ddt_coefficient"} <= set(df.columns)  # the parameters that differ
@@ -93,7 +99,7 @@ def test_the_comparison_agrees_with_a_study_of_the_same_variant(result, monkeypa
     study = harness.verify("taylor_green", variant="SS", nx=NX, t_end=T_END, out=out)
     assert calls == []  # the same runs: loaded from the comparison's cache
     assert float(study["order"].sel(metric="l1_u")) == pytest.approx(
-        float(res.dataset["order"].sel(variant="SS", metric="l1_u")))
+        float(res.dataset["order"].sel(backend="numba", variant="SS", metric="l1_u")))
 
 
 def test_variant_names():
@@ -115,7 +121,8 @@ def test_cli_compare(tmp_path, capsys):
     assert summary["variants"] == ["standard", "corrected"]
     assert len(summary["runs"]) == 4 and {r["status"] for r in summary["runs"]} == {"ok"}
     ds = open_result(summary["comparison_file"], "comparison")
-    assert ds.sizes == {"variant": 2, "dp": 2, "metric": 5}
+    assert ds.sizes == {"backend": 1, "variant": 2, "dp": 2, "metric": 5}
+    assert summary["backends"] == ["numba"] and summary["refused"] == []
     assert "| corrected | corrected |" in err  # the table goes to stderr with --json
 
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from harness import storage
-from harness.registry import Backend, Capabilities
 from harness.cli import main
 from harness.errors import SpecError
 from harness.perf import PHASES, parse_sizes, perf
+from harness.registry import Backend, Capabilities
 
 
 def test_parse_sizes():
@@ -26,10 +26,15 @@ def test_perf_file_plots_and_report(tmp_path):
     res = perf("taylor_green", "numba,numba_parallel", "8,12", schemes="standard,corrected",
                steps=3, out=tmp_path)
     ds = res.dataset
-    assert dict(ds.sizes) == {"backend": 2, "scheme": 2, "size": 2}
+    assert dict(ds.sizes) == {"backend": 2, "threads_requested": 1, "scheme": 2, "size": 2}
+    assert ds["threads_requested"].values.tolist() == [0]  # no --threads: the default
     assert (ds["status"].values == "ok").all()
     assert (ds["steps"].values == 3).all()
-    n = ds["n_particles"].sel(backend="numba", scheme="standard").values
+    assert (ds["timing_source"].values == "harness").all()
+    # in-process: the throughput is over the wall time of the run, no start-up apart
+    np.testing.assert_allclose(ds["solver_time"].values, ds["wall_time"].values)
+    assert np.isnan(ds["time_startup"].values).all()
+    n = ds["n_particles"].sel(backend="numba", scheme="standard").values.ravel()
     assert n.tolist() == [64, 144]
     assert (ds["throughput"].values > 0).all()
     np.testing.assert_allclose(ds["throughput"].values,
@@ -88,3 +93,15 @@ def test_refuses_a_precision_the_backend_lacks(tmp_path, float64_only):
     with pytest.raises(CapabilityError, match="precision 'float32'"):
         perf("taylor_green", "float64_only", "8", steps=1, params={"precision": "float32"},
              out=tmp_path)
+
+
+def test_a_refused_backend_is_left_out_and_the_others_timed(tmp_path, float64_only):
+    res = perf("taylor_green", "numba,float64_only", "8", steps=2,
+               params={"precision": "float32"}, out=tmp_path, plots=False)
+    ds = res.dataset
+    assert str(ds["status"].sel(backend="numba").values.ravel()[0]) == "ok"
+    assert str(ds["status"].sel(backend="float64_only").values.ravel()[0]) == "refused"
+    assert np.isnan(ds["throughput"].sel(backend="float64_only").values).all()
+    (note,) = res.notes
+    assert note.startswith("float64_only does not run standard:") and "float32" in note
+    assert "left out: float64_only does not run standard" in res.table

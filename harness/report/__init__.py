@@ -111,7 +111,7 @@ def build_report(paths: Iterable[str | os.PathLike[str]], out_dir: str | os.Path
         ("convergence", _section_convergence(flats, b)),
         ("decay", _section_decay(runs, b)),
         ("snapshots", _section_snapshots(runs, b)),
-        ("probes", _section_probes(runs, b)),
+        ("probes", _section_probes(runs, b, flats)),
         ("performance", _section_performance(runs, flats, benches, b)),
         ("history", _section_history(hist, b)),
     ]

@@ -214,6 +214,10 @@ def _load_results(files: Sequence[Path]) -> tuple[list[_Run], list[_Flat]]:
         if isinstance(obj, xr.DataTree):
             runs.append(_read_run(rid, path, obj))
         else:
+            if kind == "comparison":  # a file from before the backend axis: add it
+                from ..comparison import with_backend_dim
+
+                obj = with_backend_dim(obj)
             flats.append(_Flat(rid, path, kind, obj))
         del obj
     return runs, flats

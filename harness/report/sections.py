@@ -88,8 +88,8 @@ def _section_status(runs: list[_Run], flats: list[_Flat]) -> _Section | None:
     header = ["id", "case", "scheme", "variant", "backend", "dp", "particles", "steps",
               "t reached [s]", "status", "reason"]
     rows = []
-    have = {(str(r.attrs.get("spec_hash", "")), str(r.attrs.get("backend", "")))
-            for r in runs}
+    have = {(str(r.attrs.get("spec_hash", "")),
+             str(r.attrs.get("backend_label") or r.attrs.get("backend", ""))) for r in runs}
     for r in runs:
         a = r.attrs
         rows.append([r.id, _text(a.get("case", "")), _text(a.get("scheme", "")),
@@ -107,7 +107,7 @@ def _section_status(runs: list[_Run], flats: list[_Flat]) -> _Section | None:
         for combo in itertools.product(*(range(ds.sizes[d]) for d in other)):
             sel = dict(zip(other, combo))
             tag = ", ".join(str(_py(ds[d].values[i])) if d in ds.coords else f"{d} {i}"
-                            for d, i in sel.items())
+                            for d, i in sel.items() if d != "backend")  # its own column
             for i in range(ds.sizes["dp"]):
                 pt = {**sel, "dp": i}
 
@@ -117,13 +117,16 @@ def _section_status(runs: list[_Run], flats: list[_Flat]) -> _Section | None:
                     v = ds[name]
                     return _py(v.isel({k: j for k, j in pt.items() if k in v.dims}).values)
 
-                key = (str(get("spec_hash")), str(a.get("backend", "")))
+                if str(get("status")) == "refused":
+                    continue  # the backend's check refused it: not a run
+                backend = str(get("backend") or a.get("backend", ""))
+                key = (str(get("spec_hash")), backend)
                 if key[0] and key in have:
                     continue
                 rows.append([f.id, _text(a.get("case", "")),
                              _text(get("scheme") or a.get("scheme", "")) or "–",
                              tag or _text(a.get("variant", "")) or "–",
-                             _text(a.get("backend", "")), _num(ds["dp"].values[i], ".4g"),
+                             _text(backend), _num(ds["dp"].values[i], ".4g"),
                              _int(get("n_particles", math.nan)), _int(get("steps", math.nan)),
                              "–", _status_of(get("status")), _text(get("reason")) or "–"])
     if not rows:

@@ -53,7 +53,13 @@ def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
             continue
         ncol = "_n" if "_n" in df.columns else nname
         a = f.attrs
+        # a perf file over several thread counts: one series per backend and count
+        by_threads = ("threads_requested" in df.columns
+                      and ds.sizes.get("threads_requested", 1) > 1)
         for _, row in df.iterrows():
+            if by_threads:
+                row = row.copy()
+                row["backend"] = f"{row['backend']} · {int(row['threads_requested'])} thr"
             scheme = row.get("scheme") if "scheme" in df.columns else a.get("scheme")
             if scheme is None and "variant" in df.columns:
                 scheme = row["variant"]
@@ -104,10 +110,12 @@ def _section_performance(runs, flats, benches, b: _Builder) -> _Section | None:
                          f"{int(n.min())} – {int(n.max())}", _num(np.median(th), ".4g"),
                          f"{_num(th.min(), '.4g')} – {_num(th.max(), '.4g')}", a_txt])
         blocks.append(_Text(
-            "Throughput in particle-steps per second (N × steps / wall time of the whole run) "
-            "against the particle count N, per backend and scheme, from the run and study "
-            "files. The cost exponent a is the least-squares slope of ln(time per step) "
-            "against ln N (time per step ~ N^a; a = 1 is ideal), with its standard error and "
+            "Throughput in particle-steps per second (N × steps / wall time of the whole run; "
+            "in a perf file, an external engine's own step count and solver time from its "
+            "log, without its start-up and file conversion) against the particle count N, "
+            "per backend and scheme (and thread count, where a perf file has several), from "
+            "the run, study, comparison and perf files. The cost exponent a is the "
+            "least-squares slope of ln(time per step) against ln N (time per step ~ N^a; a = 1 is ideal), with its standard error and "
             "95 % interval where three or more runs allow. Runs that were not ok are left out; "
             "the first run in a process includes just-in-time compilation."))
         fig = b.figure("throughput", "Particle-steps per second against particle count.",

@@ -8,12 +8,13 @@ import math
 import re
 from collections import defaultdict
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
 from .. import figures as figs
-from .. import metrics
+from .. import metrics, storage
 from .formatting import _f, _int, _num, _py, _status_of, _text
 from .loading import _Flat, _Run
 from .render import _Builder, _Section, _Table, _Text
@@ -79,6 +80,8 @@ def _convergence_series(f: _Flat) -> list[_Conv]:
                 status = [str(s) for s in st.values]
             else:
                 status = ["ok"] * dp.size
+            if status and all(s == "refused" for s in status):
+                continue  # a backend x variant the backend refused: nothing ran
             ok = np.array([s == "ok" for s in status])
             used = ok & np.isfinite(err) & (err > 0)
 
@@ -107,8 +110,10 @@ def _convergence_series(f: _Flat) -> list[_Conv]:
                         order, lo, hi = fit.order, fit.ci_low, fit.ci_high
                     lx, ly = np.log(dp[used]), np.log(err[used])
                     const = math.exp(float(ly.mean() - order * lx.mean()))
-            tag = ", ".join(str(_py(ds[d].values[i])) if d in ds.coords else f"{d} {i}"
-                            for d, i in sel.items())
+            # a comparison's one backend is in the file's label, not in each line's
+            tag = " · ".join(str(_py(ds[d].values[i])) if d in ds.coords else f"{d} {i}"
+                             for d, i in sel.items()
+                             if not (d == "backend" and ds.sizes[d] == 1))
             if f.kind == "study" or not tag:
                 label = str(a.get("variant") or a.get("scheme") or f.id)
                 if a.get("backend") and f.kind == "study":
@@ -214,7 +219,63 @@ def _section_convergence(flats: list[_Flat], b: _Builder) -> _Section | None:
                  *(_text(ds[c].values[i], 70) for c in cols)] for i in range(ds.sizes["variant"])]
         blocks.append(_Table(["variant", *cols], rows,
                              caption=f"Variants of {f.id} and their parameters"))
+    for f in flats:  # several codes side by side: each against theory and against the first
+        blocks.extend(_code_blocks(f))
     return _Section("convergence", "Convergence", blocks)
+
+
+def _code_blocks(f: _Flat) -> list:
+    """A comparison's code-to-code table (``code_diff_*``) and the combinations its
+    backends refused."""
+    ds = f.ds
+    out: list = []
+    refused = [x for x in str(f.attrs.get("refused", "") or "").splitlines() if x.strip()]
+    if refused:
+        out.append(_Text(f"Left out of {f.id} (refused by the backend's check; not run, "
+                         "not failures): " + "; ".join(refused) + "."))
+    if "code_diff_reference" not in ds or "backend" not in ds.dims:
+        return out
+    ds = ds.transpose("backend", "variant", "dp", ...)
+    names = [str(v)[len("code_diff_"):] for v in ds.data_vars
+             if str(v).startswith("code_diff_") and str(v)[len("code_diff_"):] in ds.data_vars]
+    if not names:
+        return out
+    rows = []
+    for iv in range(ds.sizes["variant"]):
+        for i in range(ds.sizes["dp"]):
+            ref = str(_py(ds["code_diff_reference"].values[iv, i]))
+            if not ref:
+                continue
+            for ib in range(ds.sizes["backend"]):
+                code = str(_py(ds["backend"].values[ib]))
+                if str(_py(ds["status"].values[ib, iv, i])) != "ok":
+                    continue
+                interp = int(_f(ds["code_diff_interpolated"].values[ib, iv, i])) == 1 \
+                    if "code_diff_interpolated" in ds else False
+                cells = [f.id, str(_py(ds["variant"].values[iv])),
+                         _num(ds["dp"].values[i], ".4g"), code]
+                for n in names:
+                    cells.append(_num(ds[n].values[ib, iv, i], ".3e"))
+                    cells.append("(reference)" if code == ref else
+                                 _num(ds[f"code_diff_{n}"].values[ib, iv, i], ".3e")
+                                 + (" (interpolated)" if interp else ""))
+                rows.append(cells)
+    if rows:
+        head = ["source", "variant", "dp", "backend"]
+        for n in names:
+            head += [f"{n} vs theory", f"{n} vs reference code"]
+        out.append(_Text(
+            "Codes side by side: each code's error against theory beside its difference "
+            "from the reference code (the first listed backend that ran the point), "
+            "sum |v_code - v_reference code| / sum |v_theory| over the same samples and "
+            "window as the L1 against theory (eq. (22)); where the probe sample times "
+            "differ, the series is interpolated onto the reference code's times."))
+        out.append(_Table(head, rows, caption=f"Code-to-code differences of {f.id}"))
+    notes = [x for x in str(f.attrs.get("code_diff_notes", "") or "").splitlines() if x]
+    if notes:
+        out.append(_Text("Not compared: " + "; ".join(notes[:6])
+                         + (f" (and {len(notes) - 6} more)" if len(notes) > 6 else "") + "."))
+    return out
 
 
 def _section_decay(runs: list[_Run], b: _Builder) -> _Section | None:
@@ -326,19 +387,135 @@ def _probe_window(r: _Run) -> tuple[float, float] | None:
 _PROBE_UNITS = {"u": "u [m/s]", "w": "w [m/s]", "eta": "η [m]"}
 
 
-def _section_probes(runs: list[_Run], b: _Builder) -> _Section | None:
+#: at most this many figures of several codes on one axis per report
+_MAX_CODE_FIGURES = 8
+
+
+def _probes_for(f: _Flat, ib: int, iv: int, i: int, runs: list[_Run]) -> xr.Dataset | None:
+    """The probes group of one point of a comparison: from a run file among the inputs
+    (same spec hash and backend), else from the run file the comparison names (as
+    stored, or beside the comparison file)."""
+    ds = f.ds
+    code = str(_py(ds["backend"].values[ib]))
+    h = str(_py(ds["spec_hash"].values[ib, iv, i])) if "spec_hash" in ds else ""
+    for r in runs:
+        label = str(r.attrs.get("backend_label") or r.attrs.get("backend", ""))
+        if r.probes is not None and h and str(r.attrs.get("spec_hash", "")) == h \
+                and label == code:
+            return r.probes
+    name = str(_py(ds["run_file"].values[ib, iv, i])) if "run_file" in ds else ""
+    if not name:
+        return None
+    given = Path(name)
+    for cand in (given, f.path.parent / given, f.path.parent / given.name):
+        if cand.is_file():
+            try:
+                tree = storage.open_result(cand)
+            except Exception:  # noqa: BLE001 - a moved or foreign file: not this one
+                continue
+            if isinstance(tree, xr.DataTree) and "probes" in tree.children:
+                return tree["probes"].to_dataset(inherit=False).load()
+    return None
+
+
+def _code_probe_figures(flats: list[_Flat], runs: list[_Run], b: _Builder) -> list:
+    """Several codes' probe series on one axis against theory: for each comparison with
+    two or more backends, each variant at its finest dp that two or more codes ran ok."""
+    blocks: list = []
+    made = 0
+    for f in flats:
+        ds = f.ds
+        if f.kind != "comparison" or ds.sizes.get("backend", 1) < 2 or "status" not in ds:
+            continue
+        ds = ds.transpose("backend", "variant", "dp", ...)
+        f = _Flat(f.id, f.path, f.kind, ds)
+        for iv in range(ds.sizes["variant"]):
+            variant = str(_py(ds["variant"].values[iv]))
+            for i in reversed(range(ds.sizes["dp"])):  # finest first
+                ok = [ib for ib in range(ds.sizes["backend"])
+                      if str(_py(ds["status"].values[ib, iv, i])) == "ok"]
+                found = [(ib, _probes_for(f, ib, iv, i, runs)) for ib in ok]
+                found = [(ib, pr) for ib, pr in found if pr is not None and "time" in pr.dims]
+                if len(found) < 2:
+                    continue
+                if made >= _MAX_CODE_FIGURES:
+                    b.notes.append(f"{f.id}: more than {_MAX_CODE_FIGURES} figures of codes "
+                                   "side by side; the rest left out")
+                    return blocks
+                made += 1
+                blocks.append(_code_probe_figure(f, variant, iv, i, found, b))
+                break
+    return [x for x in blocks if x]
+
+
+def _code_probe_figure(f: _Flat, variant: str, iv: int, i: int, found, b: _Builder):
+    ds = f.ds
+    dp = _f(ds["dp"].values[i])
+    first = found[0][1]
+    t = np.asarray(first["time"].values, float)
+    panels = []
+    for name in ("u", "w", "eta"):
+        lines = [figs.ProbeLine(str(_py(ds["backend"].values[ib])),
+                                np.asarray(pr["time"].values, float),
+                                np.asarray(pr[name].values[:, 0], float))
+                 for ib, pr in found if name in pr]
+        if len(lines) < 2:
+            continue
+        ref = (np.asarray(first[f"{name}_ref"].values[:, 0], float)
+               if f"{name}_ref" in first else None)
+        head = "probe 0"
+        if "probe_x" in first.coords and "probe_z" in first.coords:
+            head += (f" (x = {_f(first['probe_x'].values[0]):g} m, "
+                     f"z = {_f(first['probe_z'].values[0]):g} m)")
+        panels.append({"label": _PROBE_UNITS.get(name, name), "columns": [(head, lines, ref)]})
+    if not panels:
+        return None
+    a0, a1 = _f(_py(first.attrs.get("window_start"))), _f(_py(first.attrs.get("window_end")))
+    window = (a0, a1) if math.isfinite(a0) and math.isfinite(a1) and a1 > a0 else None
+    norms = [str(v) for v in ds.data_vars if str(v).startswith("probe_l1_")
+             and "dp" in ds[v].dims]
+    parts = []
+    for ib, _ in found:
+        code = str(_py(ds["backend"].values[ib]))
+        vals = [f"L1 {n.removeprefix('probe_l1_')} = {_num(ds[n].values[ib, iv, i], '.3g')}"
+                for n in norms]
+        for n in norms:
+            if f"code_diff_{n}" in ds and math.isfinite(_f(ds[f"code_diff_{n}"].values[ib, iv, i])):
+                vals.append(f"diff {n.removeprefix('probe_l1_')} = "
+                            f"{_num(ds[f'code_diff_{n}'].values[ib, iv, i], '.3g')}")
+        parts.append(f"{code}: {', '.join(vals)}" if vals else code)
+    title = f"{f.id}: {f.attrs.get('case', '')} · {variant} · dp = {dp:g}, codes side by side"
+    cap = (f"{title}; theory dashed" + (f", settled window {window[0]:g}-{window[1]:g} s"
+                                        if window else "") + ". " + "; ".join(parts) + ".")
+    return b.figure(f"codes-{f.id}-{variant}-{dp:g}", cap,
+                    lambda t=t, panels=panels, window=window, title=title:
+                    figs.probe_series(title, t, panels, window), wide=True)
+
+
+def _section_probes(runs: list[_Run], b: _Builder, flats: list[_Flat] = ()
+                    ) -> _Section | None:
     def usable(r: _Run) -> bool:
         pr = r.probes
         return (pr is not None and "time" in pr.dims and pr.sizes["time"] > 0
                 and any(v in pr for v in ("u", "w", "eta")))
 
     reps = _representatives(runs, usable)
-    if not reps:
+    codes = _code_probe_figures(list(flats), runs, b)
+    if not reps and not codes:
         return None
-    blocks: list = [_Text(
-        "Probe time series of the simulation (solid) against theory (dashed); the shaded "
-        "band is the settled window over which the probe norms are taken. One run per case, "
-        "scheme, variant and backend (the finest).")]
+    blocks: list = []
+    if codes:
+        blocks.append(_Text(
+            "Codes side by side: the probe series of each backend of a comparison on one "
+            "axis against theory (dashed), each variant at its finest resolution that two or "
+            "more codes ran; the caption gives each code's L1 against theory and its "
+            "difference from the reference code (the first listed backend)."))
+        blocks.extend(codes)
+    if reps:
+        blocks.append(_Text(
+            "Probe time series of the simulation (solid) against theory (dashed); the shaded "
+            "band is the settled window over which the probe norms are taken. One run per "
+            "case, scheme, variant and backend (the finest)."))
     for r in reps:
         pr = r.probes
         t = np.asarray(pr["time"].values, float)
