@@ -57,6 +57,12 @@ _COMMON = (
     Param("max_density_ratio", 0.5, "1",
           "a run is declared diverged when |rho/rho0 - 1| exceeds this", lo=0.0, hi=10.0,
           lo_open=True),
+    Param("wall_guard", "none", "", "keeping fluid out of the walls and the piston: "
+          "'kinematic' puts a fluid particle that crossed a wall's face back onto it and "
+          "removes its velocity into the wall, at the end of every step; 'none' leaves it "
+          "to the boundary pressure. Either way a run fails as diverged at the first fluid "
+          "particle behind the piston or past a wall's first particle layer "
+          "(docs/free-surface.md)", kind="choice", choices=("none", "kinematic")),
     # -- how a backend executes the scheme (see EXECUTION_DEFAULTS)
     Param("max_steps", 0, "1", "stop after this many time steps, with a snapshot of the "
           "state reached (0: run to t_end)", kind="int", lo=0, hi=10**9),
@@ -84,36 +90,55 @@ _COMMON = (
 #: of RunSpec.to_dict (hence of spec_json and of content_hash), so every spec written
 #: before they existed keeps its hash and its cached runs; RunSpec.from_json fills them in.
 EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
-                      "max_memory_gib": 0.0, "neighbour_skin": 0.15}
+                      "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none"}
 
-# Eq. (19)'s free-surface criteria, all four required at once. Readings (checked on
-# a still lattice with walls at coefh 0.85, 0.866 and 1.2, and on lattices perturbed by
-# up to 0.2 dp; see backends/numba_ref/boundaries.py and tests/test_wavemaker.py):
-# "det(B_i) <= 0.65" is read as det of the moment matrix A_i = B_i^-1 (det(B_i) itself
+# Eq. (19)'s free-surface criteria (docs/free-surface.md has the measurements).
+# Readings: "det(B_i) <= 0.65" is det of the moment matrix A_i = B_i^-1 (det(B_i) itself
 # is >= 1 at a free surface, so the printed form never holds): top row 0.25-0.54,
-# interior >= 0.66. "|sum_j grad W_ij e_ij| > 0.13" as h |sum_j V_j grad_i W_ij|: top row
-# >= 0.36, second row and interior <= 0.01 on the still lattice. "|B_i| > 2" as the
-# Frobenius norm: top row 2.0-3.0, interior 1.34-1.79. These three work with the
-# paper's numbers. "sum_j W_ij < 0.18 / omega_i" does not: omega_i sum_j W_ij (the
-# Shepard sum, self term included) is 0.83-0.87 on the top row of a still lattice at
-# coefh 0.85 (0.44 without the self term) and ~1.02 inside, so 0.18 flags only nearly
-# isolated particles and, ANDed with the rest, no free surface at all. Its default
-# here is 0.95 (top row flagged 100 % on the still lattice, 96 % at 0.2 dp disorder;
-# no interior particle flagged); the paper's 0.18 remains available with --set.
+# interior >= 0.67 on a still lattice and on lattices disordered by up to 0.2 dp at
+# coefh 0.85. "sum_j W_ij < 0.18 / omega_i" as the Shepard sum omega_i sum_j W_ij (self
+# term included): top row of a still lattice 0.83-0.87, inside ~1.02, so 0.18 flags no
+# free surface; 0.95 is the working substitute. "|sum_j grad W_ij e_ij| > 0.13" as
+# h |sum_j V_j grad_i W_ij|; "|B_i| > 2" as the Frobenius norm. The paper requires all
+# four at once (the literal reading: fs_kernel_sum=0.95, fs_grad_sum=0.13,
+# fs_norm_b=2.0, variant case4_eq19). That AND is what fails here: ANDed, a criterion
+# can only unflag particles, and every particle the last three unflag is a surface
+# particle that det A_i alone flags; a surface particle squeezed between its neighbours
+# has a Shepard sum above 0.95, keeps the corrected operators with |B_i| ~ 3 and blows
+# up (case4 at dp 0.066 at 2.5 s), and at 0.2 dp disorder the four miss 16 % of the top
+# row. The default is therefore the first criterion alone, det A_i <= 0.65, which flags
+# the whole top row and no interior particle in every state measured; a threshold of 0
+# leaves its criterion out.
 _CORRECTED = (
-    Param("fs_det_b", 0.65, "1", "eq. (19): free surface where det(A_i) <= this, "
-          "A_i = B_i^-1 the moment matrix of eq. (4) (paper: det(B_i) <= 0.65)",
-          lo=0.0, hi=2.0),
-    Param("fs_kernel_sum", 0.95, "1", "eq. (19): free surface where omega_i sum_j W_ij "
-          "(self term included) < this (paper: 0.18, which flags no free surface)",
+    Param("fs_det_b", 0.65, "1", "eq. (19), first criterion, the default rule on its own: "
+          "free surface where det(A_i) <= this, A_i = B_i^-1 the moment matrix of eq. (4) "
+          "(paper: det(B_i) <= 0.65); the other three are ANDed only where their threshold "
+          "is > 0 (all four, the literal reading: variant case4_eq19, which diverges in "
+          "the flume; docs/free-surface.md)", lo=0.0, hi=2.0),
+    Param("fs_kernel_sum", 0.0, "1", "eq. (19), second criterion, ANDed when > 0: free "
+          "surface where omega_i sum_j W_ij (self term included) < this (the printed 0.18 "
+          "flags no free surface; the literal reading uses 0.95); default 0, left out: it "
+          "misses surface particles squeezed between their neighbours "
+          "(docs/free-surface.md)", lo=0.0, hi=10.0),
+    Param("fs_grad_sum", 0.0, "1", "eq. (19), third criterion, ANDed when > 0: free surface "
+          "where h |sum_j V_j grad_i W_ij| > this (paper: 0.13); default 0, left out",
           lo=0.0, hi=10.0),
-    Param("fs_grad_sum", 0.13, "1", "eq. (19): free surface where h |sum_j V_j grad_i W_ij| > "
-          "this (made dimensionless with h)", lo=0.0, hi=10.0),
-    Param("fs_norm_b", 2.0, "1", "eq. (19): free surface where the Frobenius norm |B_i| > this",
+    Param("fs_norm_b", 0.0, "1", "eq. (19), fourth criterion, ANDed when > 0: free surface "
+          "where the Frobenius norm |B_i| > this (paper: 2); default 0, left out",
           lo=0.0, hi=100.0),
     Param("min_det", 0.05, "1", "B_i is used only where det of its inverse exceeds this; "
           "otherwise the particle falls back to the standard gradient", lo=0.0, hi=1.0),
 )
+
+
+#: the corrected scheme's own defaults of common parameters: the paper's neighbourhood
+#: coefficient 0.85 and shifting coefficient -20 (section 3; without shifting the
+#: non-conservative corrected operator lets the particles cluster within a few tenths
+#: of a second, det B^-1 -> 0), and the no-penetration guard (at the free surface
+#: eq. (18) gives the piston and the walls nearly no pressure, so nothing else keeps the
+#: fluid out of them there; docs/free-surface.md)
+_CORRECTED_DEFAULTS = {"coefh": 0.85, "shifting": -20.0, "laminar_form": "consistent",
+                       "shift_velocity": True, "wall_guard": "kinematic"}
 
 
 @dataclass(frozen=True)
@@ -134,12 +159,7 @@ SCHEMES: dict[str, SchemeDef] = {
     "corrected": SchemeDef(
         "corrected",
         "improved solver with the renormalised first derivative: eqs. (4), (16)-(19)",
-        # the paper's neighbourhood coefficient 0.85 and shifting coefficient -20
-        # (section 3); without shifting the non-conservative corrected operator lets
-        # the particles cluster within a few tenths of a second (det B^-1 -> 0)
-        table(tuple(replace(p, default={"coefh": 0.85, "shifting": -20.0,
-                                                       "laminar_form": "consistent",
-                                                       "shift_velocity": True}.get(p.name, p.default))
+        table(tuple(replace(p, default=_CORRECTED_DEFAULTS.get(p.name, p.default))
                     for p in _COMMON) + _CORRECTED),
     ),
 }

@@ -212,7 +212,8 @@ def _evaluated(spec, perturb=0.0):
 
 @pytest.mark.parametrize("perturb", [0.0, 0.1])
 def test_free_surface_criteria_flag_the_top_row_and_none_of_the_interior(perturb):
-    """Eq. (19), all four criteria at once, with the scheme's defaults (coefh 0.85)."""
+    """Eq. (19) with the scheme's defaults (det A_i <= 0.65 alone, coefh 0.85; the rule and
+    the literal reading are tests/test_free_surface.py's)."""
     pb, sim = _evaluated(_spec("corrected", dp=0.04), perturb)
     fl = pb.kind == FLUID
     row = _rows(CASE.build(_spec("corrected", dp=0.04)))
@@ -227,8 +228,9 @@ def test_free_surface_criteria_flag_the_top_row_and_none_of_the_interior(perturb
 
 
 def test_the_papers_kernel_sum_threshold_flags_no_free_surface():
-    """The finding behind fs_kernel_sum's default: with 0.18 (the printed value) the
-    Shepard sum of the top row (0.83-0.87) never passes, so nothing is flagged."""
+    """Why the literal reading (variant case4_eq19) takes 0.95: with 0.18 (the printed
+    value) the Shepard sum of the top row (0.83-0.87) never passes, so nothing is
+    flagged."""
     _, sim = _evaluated(_spec("corrected", dp=0.04, fs_kernel_sum=0.18))
     assert sim.fs.sum() == 0
     ev = sim.ev

@@ -10,6 +10,9 @@ particle, gather loops only, with the same shared equations (:mod:`backends.sph`
 * :func:`wall_pressure` -- eq. (18) for the included wall and piston particles, or its
   fallbacks (``ids.WP_*``);
 * :func:`shifting_gradient` -- grad C for shifting near a free surface;
+* :func:`wall_guard` -- the kinematic no-penetration guard (``wall_guard = kinematic``),
+  after the corrector; :func:`inside_walls` -- the first fluid particle behind the piston
+  or inside a wall (the divergence check);
 * :func:`prescribe` (device function, called by :mod:`.integrate`) -- the piston's
   particles at x0 + X(t) with velocity X'(t), and the dynamic boundary's density floor;
 * :func:`count_modes` -- per evaluation, how many boundary particles took eq. (18), how
@@ -114,6 +117,53 @@ def build(F, threads: int, separation):
                 nz += cg[1, j]
         sg[0, i], sg[1, i] = eq.tangential_part(cg[0, i], cg[1, i], nx, nz)
 
+    @cuda.jit
+    def wall_guard(x, z, u, w, kind, outer, nrm, nbr, count, half):
+        """``boundaries.wall_guard`` (``wall_guard = kinematic``): a fluid particle in the
+        cell of a first-layer boundary neighbour goes back onto the wall's face without
+        its velocity into the wall; reads boundary entries, writes fluid ones, in place."""
+        i = cuda.grid(1)
+        if i >= x.size or kind[i] != FLUID:
+            return
+        xi = x[i]
+        zi = z[i]
+        ui = u[i]
+        wi = w[i]
+        for k in range(count[i]):
+            j = nbr[k, i]
+            if kind[j] == FLUID or outer[j] == 0:
+                continue
+            xi, zi, ui, wi = eq.wall_guard(xi, zi, ui, wi, x[j], z[j], u[j], w[j], nrm[0, j],
+                                           nrm[1, j], half)
+        x[i] = xi
+        z[i] = zi
+        u[i] = ui
+        w[i] = wi
+
+    @cuda.jit
+    def inside_walls(x, z, kind, outer, nrm, nbr, count, half, back, top, first):
+        """``boundaries.inside_walls``: first[0] = min over the fluid particles behind the
+        piston (x < ``back``, z < ``top``) or inside a wall of 4 i + reason (1 behind the
+        piston, 1 + kind_j inside boundary particle j's wall); ``first[0]`` starts at
+        4 n (none)."""
+        i = cuda.grid(1)
+        if i >= x.size or kind[i] != FLUID:
+            return
+        reason = 0
+        if x[i] < back and z[i] < top:
+            reason = 1
+        else:
+            for k in range(count[i]):
+                j = nbr[k, i]
+                if kind[j] == FLUID:
+                    continue
+                dn, dt = eq.wall_offset(x[i] - x[j], z[i] - z[j], nrm[0, j], nrm[1, j])
+                if eq.inside_wall(dn, dt, outer[j] == 1, half):
+                    reason = 1 + kind[j]
+                    break
+        if reason != 0:
+            cuda.atomic.min(first, 0, 4 * i + reason)
+
     @cuda.jit(device=True, inline=True)
     def prescribe(kind_i, x_i, u_i, rho_i, px0_i, xp, up, piston, floor, rho0):
         """(x, u, rho) of particle i after ``Simulation.boundary_state``: a piston
@@ -160,4 +210,5 @@ def build(F, threads: int, separation):
 
     return dict(include_mask=include_mask, free_surface=free_surface,
                 wall_pressure=wall_pressure, shifting_gradient=shifting_gradient,
-                prescribe=prescribe, count_modes=count_modes)
+                wall_guard=wall_guard, inside_walls=inside_walls, prescribe=prescribe,
+                count_modes=count_modes)

@@ -1,17 +1,20 @@
 """Walls, piston, free surface and damping zone (the wavemaker's physics).
 
 Compiled gather loops over one particle at a time (or pointwise updates), none
-scattering into a neighbour: Table 2 steps 5-6 (:func:`include_mask`), the sums and
-the four criteria of eq. (19) (:func:`surface_sums`, :func:`free_surface_flags`),
-eq. (18) (:func:`wall_pressure`), the dynamic boundary's density floor, the damping
-zone of eqs. (20)-(21) and shifting along the free surface. The equations are
-:mod:`backends.sph.equations`; their reading is in ``docs/equations.md``.
+scattering into a neighbour (but the serial :func:`bin_boundary`): Table 2 steps 5-6
+(:func:`include_mask`), the sums and the criteria of eq. (19) (:func:`surface_sums`,
+:func:`free_surface_flags`), eq. (18) (:func:`wall_pressure`), the dynamic boundary's
+density floor, the damping zone of eqs. (20)-(21), shifting along the free surface, and
+the no-penetration guard and the check that no fluid got into a wall
+(:func:`first_layer`, :func:`bin_boundary`, :func:`wall_guard`, :func:`inside_walls`).
+The equations are :mod:`backends.sph.equations`; their reading is in
+``docs/equations.md`` and ``docs/free-surface.md``.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from numba import prange
+from numba import njit, prange
 
 from backends.sph import cpu as eq
 from backends.sph.ids import FLUID, WP_NONE
@@ -51,7 +54,8 @@ def surface_sums(nbr, count, wk, fk, dxs, dzs, volume, include, self_w, wsum, cg
 @hot
 def free_surface_flags(kind, det_a, b_ok, bmat, wsum, cgx, cgz, h, t_det, t_sum, t_grad,
                        t_normb, fs):
-    """fs[i] = 1 for the fluid particles that meet eq. (19)'s four criteria."""
+    """fs[i] = 1 for the fluid particles that meet eq. (19): det A_i <= t_det and each
+    further criterion whose threshold is > 0 (:func:`backends.sph.equations.free_surface_eq19`)."""
     for i in prange(kind.size):
         if kind[i] != FLUID:
             fs[i] = 0
@@ -112,6 +116,113 @@ def damp(dt, x, u, w, kind, x0, x1, lam):
         f = eq.damping_factor(dt, x[i], x0, span, lam)
         u[i] *= f
         w[i] *= f
+
+
+def first_layer(x, z, kind, normal_x, normal_z, dp):
+    """1 for each boundary particle of a wall's first layer: no boundary particle of its
+    kind and normal lies one spacing in front of it (along its normal, within half a
+    spacing); 0 for deeper layers and for fluid. Found once, from the initial lattice
+    (a piston moves rigidly, so its layers keep their order)."""
+    from scipy.spatial import cKDTree
+
+    out = np.zeros(kind.size, np.uint8)
+    bound = np.flatnonzero(kind != FLUID)
+    if bound.size == 0:
+        return out
+    pts = np.column_stack([x[bound], z[bound]])
+    tree = cKDTree(pts)
+    ahead = pts + dp * np.column_stack([normal_x[bound], normal_z[bound]])
+    near = tree.query_ball_point(ahead, 0.5 * dp)
+    for a, i in enumerate(bound):
+        covered = False
+        for b in near[a]:
+            j = bound[b]
+            if (j != i and kind[j] == kind[i] and abs(normal_x[j] - normal_x[i]) < 1e-9
+                    and abs(normal_z[j] - normal_z[i]) < 1e-9):
+                covered = True
+                break
+        out[i] = 0 if covered else 1
+    return out
+
+
+@hot(serial=True)
+def bin_boundary(x, z, kind, x0, z0, cell, ncx, ncz, head, nxt):
+    """A linked cell list of the boundary particles, cells of side ``cell`` from (x0, z0):
+    head[c] is the first boundary particle in cell c = iz ncx + ix, nxt[i] the next one
+    (-1 ends a list); particles off the grid are clamped into its edge cells."""
+    for c in range(head.size):
+        head[c] = -1
+    for i in range(x.size):
+        if kind[i] == FLUID:
+            continue
+        c = _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
+        nxt[i] = head[c]
+        head[c] = i
+
+
+@njit(inline="always")
+def _cell_of(x, z, x0, z0, cell, ncx, ncz):
+    ix = min(max(int(np.floor((x - x0) / cell)), 0), ncx - 1)
+    iz = min(max(int(np.floor((z - z0) / cell)), 0), ncz - 1)
+    return iz * ncx + ix
+
+
+@hot
+def wall_guard(x, z, u, w, kind, outer, normal_x, normal_z, half, x0, z0, cell, ncx, ncz,
+               head, nxt, moved):
+    """The kinematic no-penetration guard (``wall_guard = kinematic``): every fluid particle
+    in the cell of a first-layer boundary particle (behind that wall's face) goes back onto
+    the face, its velocity relative to the wall losing its part into the wall
+    (:func:`backends.sph.equations.wall_guard`); the boundary particles within one cell
+    of :func:`bin_boundary` (side >= 2 ``half``) around it are tried. Reads boundary
+    entries and writes fluid ones only, so it updates (x, z, u, w) in place; moved[i] = 1
+    where it moved particle i."""
+    for i in prange(x.size):
+        moved[i] = 0
+        if kind[i] != FLUID:
+            continue
+        xi, zi, ui, wi = x[i], z[i], u[i], w[i]
+        c = _cell_of(xi, zi, x0, z0, cell, ncx, ncz)
+        cx, cz = c % ncx, c // ncx
+        for oz in range(max(cz - 1, 0), min(cz + 2, ncz)):
+            for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):
+                j = head[oz * ncx + ox]
+                while j >= 0:
+                    if outer[j]:
+                        xi, zi, ui, wi = eq.wall_guard(xi, zi, ui, wi, x[j], z[j], u[j],
+                                                       w[j], normal_x[j], normal_z[j], half)
+                    j = nxt[j]
+        if xi != x[i] or zi != z[i]:
+            moved[i] = 1
+        x[i], z[i], u[i], w[i] = xi, zi, ui, wi
+
+
+@hot
+def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0, cell, ncx,
+                 ncz, head, nxt, flag):
+    """flag[i] = 1 for a fluid particle behind the piston (x < ``back``, its back face, and
+    z < ``top``, its top; ``back`` = -inf without a piston), 1 + kind_j for one inside a
+    wall (more than half a spacing behind the face of boundary particle j's wall:
+    :func:`backends.sph.equations.inside_wall`), else 0; the boundary particles within
+    one cell of :func:`bin_boundary` around it are tried."""
+    for i in prange(x.size):
+        flag[i] = 0
+        if kind[i] != FLUID:
+            continue
+        if x[i] < back and z[i] < top:
+            flag[i] = 1
+            continue
+        c = _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
+        cx, cz = c % ncx, c // ncx
+        for oz in range(max(cz - 1, 0), min(cz + 2, ncz)):
+            for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):
+                j = head[oz * ncx + ox]
+                while j >= 0 and flag[i] == 0:
+                    dn, dt = eq.wall_offset(x[i] - x[j], z[i] - z[j], normal_x[j],
+                                            normal_z[j])
+                    if eq.inside_wall(dn, dt, outer[j] == 1, half):
+                        flag[i] = 1 + kind[j]
+                    j = nxt[j]
 
 
 def outside(x, z, domain):

@@ -317,6 +317,8 @@ class Simulation(TimeLoop):
                              ev.gwz, x1, z1)
         if self.has_bound:
             self.boundary_state(x1, u1, rho1, t + dt)
+            if self.sp.get("wall_guard", "none") == "kinematic":
+                self.guard_walls(x1, z1, u1, w1)
         if self.pb.damping is not None:
             damping = self.pb.damping
             self.k.damp(dt, x1, u1, w1, self.kind, damping.x0, damping.x1, damping.lam)
@@ -358,10 +360,76 @@ class Simulation(TimeLoop):
                                   f"{int(self.index[i])} left the "
                                   f"domain at (x, z) = ({self.x[i]:.4g}, {self.z[i]:.4g}); box "
                                   f"[{d.xmin:.4g}, {d.xmax:.4g}] x [{d.zmin:.4g}, {d.zmax:.4g}]")
+            self.check_walls(t)
         ratio = float(np.max(np.abs(self.rho / self.pb.rho0 - 1.0)))
         if ratio > self.sp["max_density_ratio"]:
             raise Diverged(t, f"density deviates by {ratio:.3g} of rho0 "
                               f"(limit max_density_ratio={self.sp['max_density_ratio']:g})")
+
+    # -- walls: the no-penetration guard and the check that nothing got through --
+    def wall_cells(self) -> dict:
+        """What the guard and the wall check need, made on first use: per particle (so
+        that numba_parallel's re-sort permutes them) the walls' normals into the fluid
+        (``wall_nx``, ``wall_nz``) and which boundary particles form a wall's first layer
+        (``wall_outer``, :func:`boundaries.first_layer`, from the initial lattice); a cell
+        grid of side dp over the domain for :func:`boundaries.bin_boundary`; the piston's
+        top."""
+        cells = getattr(self, "_wall_cells", None)
+        if cells is not None:
+            return cells
+        pb = self.pb
+        nrm = pb.normal if pb.normal is not None else np.zeros((pb.n, 2))
+        outer = boundaries.first_layer(pb.x, pb.z, pb.kind, np.ascontiguousarray(nrm[:, 0]),
+                                       np.ascontiguousarray(nrm[:, 1]), pb.dp)
+        self.wall_nx = np.ascontiguousarray(nrm[self.index, 0], dtype=float)
+        self.wall_nz = np.ascontiguousarray(nrm[self.index, 1], dtype=float)
+        self.wall_outer = outer[self.index]
+        self.wall_flag = np.zeros(pb.n, np.int8)
+        #: fluid particles the guard put back on a face, summed over the steps
+        self.guard_corrections = 0
+        self.wall_next = np.full(pb.n, -1, np.int64)
+        d, cell = pb.domain, float(pb.dp)
+        ncx = max(1, int(math.ceil((d.xmax - d.xmin) / cell)))
+        ncz = max(1, int(math.ceil((d.zmax - d.zmin) / cell)))
+        top = (float(pb.z[pb.kind == PISTON].max()) + 0.5 * pb.dp if self.piston is not None
+               else -math.inf)
+        cells = dict(x0=float(d.xmin), z0=float(d.zmin), cell=cell, ncx=ncx, ncz=ncz,
+                     head=np.full(ncx * ncz, -1, np.int64), top=top)
+        self._wall_cells = cells
+        return cells
+
+    def bin_walls(self, x, z) -> dict:
+        c = self.wall_cells()
+        self.k.bin_boundary(x, z, self.kind, c["x0"], c["z0"], c["cell"], c["ncx"], c["ncz"],
+                            c["head"], self.wall_next)
+        return c
+
+    def guard_walls(self, x, z, u, w) -> None:
+        """``wall_guard = kinematic``: fluid behind a wall's face goes back onto it, without
+        its velocity into the wall (:func:`boundaries.wall_guard`), at the end of a step."""
+        c = self.bin_walls(x, z)
+        self.k.wall_guard(x, z, u, w, self.kind, self.wall_outer, self.wall_nx, self.wall_nz,
+                          0.5 * self.pb.dp, c["x0"], c["z0"], c["cell"], c["ncx"], c["ncz"],
+                          c["head"], self.wall_next, self.wall_flag)
+        self.guard_corrections += int(np.count_nonzero(self.wall_flag))
+
+    def check_walls(self, t: float) -> None:
+        """Diverged at the first fluid particle behind the piston or more than half a
+        spacing inside a wall (:func:`boundaries.inside_walls`)."""
+        c = self.bin_walls(self.x, self.z)
+        back = self.piston_back(t) if self.piston is not None else -math.inf
+        self.k.inside_walls(self.x, self.z, self.kind, self.wall_outer, self.wall_nx,
+                            self.wall_nz, 0.5 * self.pb.dp, back, c["top"], c["x0"], c["z0"],
+                            c["cell"], c["ncx"], c["ncz"], c["head"], self.wall_next,
+                            self.wall_flag)
+        bad = np.flatnonzero(self.wall_flag)
+        if bad.size:
+            i = int(bad[np.argmin(self.index[bad])])
+            f = int(self.wall_flag[i])
+            where = ("behind the piston" if f == 1 else
+                     f"inside the {KIND_NAMES[f - 1]} (past its first particle layer)")
+            raise Diverged(t, f"fluid particle {int(self.index[i])} is {where} at (x, z) = "
+                              f"({self.x[i]:.4g}, {self.z[i]:.4g})")
 
     # -- what the time loop (backends.driver.TimeLoop) asks of the solver -----
     def in_problem_order(self, a: np.ndarray) -> np.ndarray:

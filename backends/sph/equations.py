@@ -313,17 +313,57 @@ def wall_pressure_eq18(a, s, nx, nz, ex, ez, rho0, h, min_det, den_min):
 
 
 def free_surface_eq19(det_a, wsum, cgx, cgz, b_ok, b00, b01, b11, h, limits):
-    """Eq. (19), all four criteria: det A_i <= t_det, omega_i sum_j W_ij < t_sum,
-    h |grad C_i| > t_grad, |B_i|_F > t_normb (met where B_i was not formed);
-    ``limits`` = (t_det, t_sum, t_grad, t_normb)."""
+    """Eq. (19): det A_i <= t_det and, ANDed, each further criterion whose threshold is
+    positive: omega_i sum_j W_ij < t_sum, h |grad C_i| > t_grad, |B_i|_F > t_normb (met
+    where B_i was not formed); ``limits`` = (t_det, t_sum, t_grad, t_normb). A threshold
+    <= 0 leaves its criterion out (t_sum = t_grad = t_normb = 0: det A_i alone)."""
     t_det, t_sum, t_grad, t_normb = limits
     c1 = det_a <= t_det
-    c2 = wsum < t_sum
-    c3 = h * math.sqrt(cgx * cgx + cgz * cgz) > t_grad
+    c2 = t_sum <= F(0.0) or wsum < t_sum
+    c3 = t_grad <= F(0.0) or h * math.sqrt(cgx * cgx + cgz * cgz) > t_grad
     c4 = True
-    if b_ok:
+    if b_ok and t_normb > F(0.0):
         c4 = math.sqrt(b00 * b00 + b01 * b01 + b01 * b01 + b11 * b11) > t_normb
     return c1 and c2 and c3 and c4
+
+
+def wall_offset(dx, dz, nx, nz):
+    """(dn, dt): the offset r_i - r_j = (dx, dz) of a fluid particle i from boundary
+    particle j, along j's normal (nx, nz) into the fluid and along its tangent (-nz, nx)."""
+    return dx * nx + dz * nz, dz * nx - dx * nz
+
+
+def in_wall_cell(dn, dt, half):
+    """Whether (dn, dt) (:func:`wall_offset`) lies in boundary particle j's cell, the square
+    of side 2 ``half`` (one particle spacing) centred on j along its normal."""
+    return abs(dt) <= half and dn >= -half and dn < half
+
+
+def inside_wall(dn, dt, outer_j, half):
+    """A fluid particle deep inside a wall: in the cell of a boundary particle below the
+    wall's first layer, or past the centre line of a first-layer (``outer_j``) particle,
+    i.e. more than half a spacing behind the wall's face."""
+    if not in_wall_cell(dn, dt, half):
+        return False
+    return dn < F(0.0) or not outer_j
+
+
+def wall_guard(x_i, z_i, u_i, w_i, x_j, z_j, u_j, w_j, nx, nz, half):
+    """The kinematic no-penetration guard of fluid particle i against a boundary particle
+    j of a wall's first layer (normal (nx, nz) into the fluid, velocity (u_j, w_j)): where
+    i lies in j's cell, i.e. behind the wall's face (half a spacing in front of j), it is
+    put back on the face and its velocity relative to j loses its component into the
+    wall. Returns (x_i, z_i, u_i, w_i)."""
+    dn, dt = wall_offset(x_i - x_j, z_i - z_j, nx, nz)
+    if in_wall_cell(dn, dt, half):
+        push = half - dn
+        x_i = x_i + push * nx
+        z_i = z_i + push * nz
+        vn = (u_i - u_j) * nx + (w_i - w_j) * nz
+        if vn < F(0.0):
+            u_i = u_i - vn * nx
+            w_i = w_i - vn * nz
+    return x_i, z_i, u_i, w_i
 
 
 def density_floor(kind_i, rho_i, rho0):

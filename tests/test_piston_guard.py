@@ -1,0 +1,173 @@
+"""Fast tests of the no-penetration guard (``wall_guard``) and of the check that ends a
+run at the first fluid particle behind the piston or inside a wall (reference backend,
+a 1 m flume at dp 0.1: 70 fluid particles; ``docs/free-surface.md``).
+
+What they hold the code to: the guard's definition (a fluid particle behind a wall's
+face goes back onto it and keeps no velocity into the wall, relative to the wall), the
+first-layer bookkeeping it relies on (exact on the case's lattice), and the check's
+tolerance (half a spacing behind the face, the centre line of the wall's first layer).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from backends.driver import Diverged
+from backends.numba_ref import boundaries
+from backends.numba_ref.solver import Simulation
+from backends.sph import equations
+from harness.cases import get_case
+from harness.problem import FLUID, PISTON, WALL
+from harness.resolve import make_spec
+
+CASE = get_case("wavemaker")
+TINY = {"flume_length": 1.0, "probe_x": 0.5}
+
+
+def _problem(scheme="corrected", ramp=1.0, **over):
+    spec = make_spec("wavemaker", scheme, dp=0.1, t_end=0.2,
+                     overrides={**TINY, "ramp_periods": ramp, **over})
+    return CASE.build(spec)
+
+
+def _first_column_top(pb):
+    """The fluid particle of the first column (next to the piston) in the top row."""
+    fl = np.flatnonzero(pb.kind == FLUID)
+    col = fl[pb.x[fl] < pb.attrs["dx_fluid"]]
+    return int(col[np.argmax(pb.z[col])])
+
+
+def _pushed(pb):
+    """The surface particle next to the piston, 0.005 m from its face, given 2 m/s
+    towards the piston; its index."""
+    i = _first_column_top(pb)
+    pb.x[i] = 0.05 * pb.dp
+    pb.u[i] = -2.0
+    return i
+
+
+def test_the_guard_puts_a_particle_back_on_the_face_without_its_velocity_into_the_wall():
+    half = 0.05
+    # boundary particle at the origin, normal +x (a piston's first layer), moving at 0.3
+    nx, nz, uj, wj = 1.0, 0.0, 0.3, 0.0
+    # 0.02 behind the face (x = half), moving into the wall and along it
+    x, z, u, w = equations.wall_guard(0.03, 0.01, -0.5, 0.2, 0.0, 0.0, uj, wj, nx, nz, half)
+    assert (x, z) == (pytest.approx(half), 0.01)
+    assert u == pytest.approx(uj) and w == 0.2  # relative normal velocity 0, tangent kept
+    # moving away from the wall faster than it: the velocity stays, the position is fixed
+    x, z, u, w = equations.wall_guard(0.03, 0.01, 0.8, 0.0, 0.0, 0.0, uj, wj, nx, nz, half)
+    assert x == pytest.approx(half) and u == 0.8
+    # in front of the face, or beside the cell along the wall: untouched
+    for xi, zi in ((half, 0.0), (0.07, 0.0), (0.03, 0.051)):
+        assert equations.wall_guard(xi, zi, -0.5, 0.0, 0.0, 0.0, uj, wj, nx, nz, half) == \
+            (xi, zi, -0.5, 0.0)
+    # a slanted wall: the push is along its normal
+    s = math.sqrt(0.5)
+    x, z, _, _ = equations.wall_guard(0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -s, s, half)
+    dn, dt = equations.wall_offset(x, z, -s, s)
+    assert dn == pytest.approx(half) and dt == pytest.approx(-0.01 * s)
+
+
+def test_first_layer_is_the_wall_row_next_to_the_fluid():
+    pb = _problem()
+    nrm = pb.normal
+    outer = boundaries.first_layer(pb.x, pb.z, pb.kind, np.ascontiguousarray(nrm[:, 0]),
+                                   np.ascontiguousarray(nrm[:, 1]), pb.dp)
+    dx, dz = pb.attrs["dx_fluid"], pb.attrs["dz_fluid"]
+    piston = pb.kind == PISTON
+    bed = (pb.kind == WALL) & (nrm[:, 1] == 1.0)
+    right = (pb.kind == WALL) & (nrm[:, 0] == -1.0)
+    assert np.all(outer[piston] == (np.abs(pb.x[piston] + 0.5 * dx) < 1e-9))
+    assert np.all(outer[bed] == (np.abs(pb.z[bed] + 0.5 * dz) < 1e-9))
+    assert np.all(outer[right] == (np.abs(pb.x[right] - 1.0 - 0.5 * dx) < 1e-9))
+    assert not outer[pb.kind == FLUID].any()
+
+
+def test_a_particle_pushed_against_the_moving_piston_at_the_surface_is_pushed_back():
+    """The surface particle next to the piston, thrown at the advancing piston (no ramp:
+    it moves at 0.27 m/s from the start): with the guard it never gets behind the face;
+    where the guard caught it, it leaves the step on the face at the piston's speed, not
+    into it."""
+    pb = _problem(ramp=0.0, wall_guard="kinematic")
+    i = _pushed(pb)
+    sim = Simulation(pb)
+    assert sim.sp["wall_guard"] == "kinematic"
+    caught = 0
+    for _ in range(40):
+        sim.step(1.0)
+        sim.check(sim.t)
+        face, up = sim.piston.position(sim.t), sim.piston.velocity(sim.t)
+        gap = sim.x[i] - face
+        assert gap >= -1e-12
+        if abs(gap) < 1e-12:  # put back on the face this step
+            caught += 1
+            assert sim.u[i] >= up - 1e-12
+    assert caught >= 1
+    assert sim.fs[i] == 1  # it is a free-surface particle (standard operators)
+
+
+def test_without_the_guard_the_check_fires_at_the_first_particle_inside_the_piston():
+    """The same push with wall_guard = none: the run ends as diverged within a few
+    steps, at the particle that got more than half a spacing into the piston, not
+    later when it leaves the box."""
+    pb = _problem(ramp=0.0, wall_guard="none")
+    i = _pushed(pb)
+    ds = Simulation(pb).run()
+    assert ds.attrs["status"] == "diverged"
+    assert ds.attrs["reason"].startswith(f"fluid particle {i} is inside the piston")
+    t = ds.attrs["diverged_time"]
+    x = ds["diverged_x"].values[i]
+    face = pb.piston.position(t)
+    # the first step past the first layer's centre line, half a spacing behind the face
+    assert face - pb.dp < x < face - 0.5 * pb.dp
+    assert t < 0.1
+
+
+def _checked(pb, i, x, z):
+    pb.x[i], pb.z[i] = x, z
+    sim = Simulation(pb)
+    sim.check(0.0)
+
+
+def test_the_check_tolerates_half_a_spacing_and_names_the_wall_or_the_piston():
+    pb = _problem()
+    fl = np.flatnonzero(pb.kind == FLUID)
+    i = int(fl[np.argmin(np.hypot(pb.x[fl] - 0.55, pb.z[fl]))])  # bottom row, mid-flume
+    dz = pb.attrs["dz_fluid"]
+    _checked(_problem(), i, 0.55, -0.3 * dz)  # behind the bed's face, before its first row
+    with pytest.raises(Diverged, match=f"fluid particle {i} is inside the wall"):
+        _checked(_problem(), i, 0.55, -0.6 * dz)
+    with pytest.raises(Diverged, match=f"fluid particle {i} is inside the wall"):
+        _checked(_problem(), i, 0.55, -1.5 * dz)  # in the bed's second row
+    with pytest.raises(Diverged, match=f"fluid particle {i} is inside the piston"):
+        _checked(_problem(), i, -0.7 * pb.dp, 0.3)
+    with pytest.raises(Diverged, match=f"fluid particle {i} is behind the piston"):
+        _checked(_problem(), i, -0.6, 0.3)  # behind its back face (four layers)
+    # above the piston's top it is not behind it
+    _checked(_problem(), i, -0.1, 1.2)
+
+
+def test_the_sorted_parallel_backend_guards_and_checks_like_the_reference():
+    """numba_parallel renumbers its particles by cell (every step here): the guard's and
+    the check's per-particle arrays follow, so it agrees with the reference."""
+    from backends.numba_parallel.solver import SortedSimulation
+
+    out = []
+    for make in (Simulation, lambda p: SortedSimulation(p, sort_every=1)):
+        pb = _problem(ramp=0.0, wall_guard="kinematic")
+        i = _pushed(pb)
+        sim = make(pb)
+        for _ in range(12):
+            sim.step(1.0)
+            sim.check(sim.t)
+        out.append((i, sim.in_problem_order(sim.x), sim.in_problem_order(sim.u)))
+    (i, xa, ua), (_, xb, ub) = out
+    np.testing.assert_allclose(xb, xa, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ub, ua, rtol=0, atol=1e-9)
+    pb = _problem(ramp=0.0, wall_guard="none")
+    i = _pushed(pb)
+    ds = SortedSimulation(pb, sort_every=1).run()
+    assert ds.attrs["reason"].startswith(f"fluid particle {i} is inside the piston")
