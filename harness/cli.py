@@ -316,7 +316,10 @@ def cmd_compare(args) -> int:
             "variants": [str(v) for v in ds["variant"].values],
             "dp": [float(d) for d in ds["dp"].values],
             "refused": res.refused,
-            "runs": [_summary({**r.norms, **_code_diffs(ds, r)}, backend=r.backend,
+            # a run that did not finish has no norms at t_end (the ones it has are at the
+            # last snapshot it reached, e.g. t = 0): null, as in the comparison file
+            "runs": [_summary({**({k: math.nan for k in r.norms} if r.status != "ok"
+                                  else r.norms), **_code_diffs(ds, r)}, backend=r.backend,
                               variant=r.spec.variant or r.spec.scheme, dp=r.spec.dp,
                               status=r.status, run_file=str(r.path), cached=r.cached)
                      for r in res.runs],

@@ -126,6 +126,21 @@ def test_cli_compare(tmp_path, capsys):
     assert "| corrected | corrected |" in err  # the table goes to stderr with --json
 
 
+def test_cli_compare_a_diverged_run_has_no_norms_in_the_summary(tmp_path, capsys):
+    """A run that diverges in its first step has only its t = 0 snapshot, whose L1 is 0:
+    the summary gives its norms as null (the run did not reach t_end), the table says
+    diverged, and the finished run beside it keeps its norms."""
+    rc = main(["compare", "taylor_green", "--variants", "standard", "--nx", "8,12",
+               "--t-end", str(T_END), "--set", "max_density_ratio=1e-9", "--out",
+               str(tmp_path), "--json", "--quiet"])
+    out, err = capsys.readouterr()
+    assert rc == 1, err
+    runs = json.loads(out)["runs"]
+    assert {r["status"] for r in runs} == {"diverged"}
+    assert all(r["l1_speed"] is None and r["l1_p"] is None for r in runs)
+    assert "diverged" in err
+
+
 @pytest.mark.parametrize("argv,needle", [
     (["--variants", "SS,case99", "--nx", "16,24"], "case99"),
     (["--variants", "SS"], "--dp"),

@@ -285,7 +285,7 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
     t_end = 1.0
     run_many([(spec(16), "numba")], tmp_path / "warm")  # the kernels in numba's disk cache
     out = tmp_path / "sweep"
-    argv = ["verify", "taylor_green", "--nx", "40,44", "--t-end", str(t_end),
+    argv = ["verify", "taylor_green", "--nx", "80,84", "--t-end", str(t_end),
             "--out", str(out), "--quiet"]
     proc = subprocess.Popen([sys.executable, "-m", "harness.cli", *argv, "--jobs", "2"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -295,7 +295,8 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
         deadline = time.monotonic() + 120
         # both workers well into their runs: imports and loading the cached kernels take
         # 4-6 s CPU (measured: 4.2 s to import the harness and the reference backend), a
-        # run here ~30 s, so 9 s is inside the step loop of both
+        # run here ~20 s CPU (nx 80/84, about 2.4e7 particle-steps; nx 40/44 had become
+        # shorter than 9 s with the Verlet list), so 9 s is inside the step loop of both
         while time.monotonic() < deadline and proc.poll() is None:
             if sum(c >= 9.0 for c in _children_cpu_seconds(proc.pid)) >= 2:
                 break
