@@ -107,6 +107,9 @@ def test_a_particle_pushed_against_the_moving_piston_at_the_surface_is_pushed_ba
             assert sim.u[i] >= up - 1e-12
     assert caught >= 1
     assert sim.fs[i] == 1  # it is a free-surface particle (standard operators)
+    # the corrections are counted (other particles may be caught too) and reported
+    assert sim.wall_guard_corrections >= caught
+    assert sim.extra_attrs()["wall_guard_corrections"] == sim.wall_guard_corrections
 
 
 def test_without_the_guard_the_check_fires_at_the_first_particle_inside_the_piston():
@@ -118,6 +121,7 @@ def test_without_the_guard_the_check_fires_at_the_first_particle_inside_the_pist
     ds = Simulation(pb).run()
     assert ds.attrs["status"] == "diverged"
     assert ds.attrs["reason"].startswith(f"fluid particle {i} is inside the piston")
+    assert "wall_guard_corrections" not in ds.attrs  # no guard, no count
     t = ds.attrs["diverged_time"]
     x = ds["diverged_x"].values[i]
     face = pb.piston.position(t)

@@ -170,8 +170,10 @@ class Simulation(TimeLoop):
             self.normal_x = np.ascontiguousarray(nrm[:, 0], dtype=float)
             self.normal_z = np.ascontiguousarray(nrm[:, 1], dtype=float)
 
-    #: the Verlet list's cell searches so far, carried by a checkpoint
-    counters = ("neighbour_searches",)
+    #: the Verlet list's cell searches so far and the fluid particles the wall guard put
+    #: back on a wall's face (summed over the steps), carried by a checkpoint
+    counters = ("neighbour_searches", "wall_guard_corrections")
+    wall_guard_corrections: int = 0
 
     @property
     def neighbour_searches(self) -> int:
@@ -182,8 +184,12 @@ class Simulation(TimeLoop):
         self.table.builds = int(value)
 
     def extra_attrs(self) -> dict:
-        """The neighbour list's skin (m) and how often it was searched."""
-        return {"neighbour_skin": self.skin, "neighbour_searches": self.table.builds}
+        """The neighbour list's skin (m) and how often it was searched; with a wall guard,
+        how many corrections it made."""
+        out = {"neighbour_skin": self.skin, "neighbour_searches": self.table.builds}
+        if self.sp.get("wall_guard", "none") != "none":
+            out["wall_guard_corrections"] = int(self.wall_guard_corrections)
+        return out
 
     @property
     def wk(self) -> np.ndarray:
@@ -385,8 +391,6 @@ class Simulation(TimeLoop):
         self.wall_nz = np.ascontiguousarray(nrm[self.index, 1], dtype=float)
         self.wall_outer = outer[self.index]
         self.wall_flag = np.zeros(pb.n, np.int8)
-        #: fluid particles the guard put back on a face, summed over the steps
-        self.guard_corrections = 0
         self.wall_next = np.full(pb.n, -1, np.int64)
         d, cell = pb.domain, float(pb.dp)
         ncx = max(1, int(math.ceil((d.xmax - d.xmin) / cell)))
@@ -411,7 +415,7 @@ class Simulation(TimeLoop):
         self.k.wall_guard(x, z, u, w, self.kind, self.wall_outer, self.wall_nx, self.wall_nz,
                           0.5 * self.pb.dp, c["x0"], c["z0"], c["cell"], c["ncx"], c["ncz"],
                           c["head"], self.wall_next, self.wall_flag)
-        self.guard_corrections += int(np.count_nonzero(self.wall_flag))
+        self.wall_guard_corrections += int(np.count_nonzero(self.wall_flag))
 
     def check_walls(self, t: float) -> None:
         """Diverged at the first fluid particle behind the piston or more than half a
