@@ -198,9 +198,12 @@ def test_the_shipped_suites_are_valid():
     assert cases == {"taylor_green", "wavemaker"}
     schemes = {s.scheme for e in night.entries for v in e.specs.values() for s in v}
     assert schemes == {"standard", "corrected"}
-    (table3,) = [e for e in night.entries if e.kind == "comparison"]
-    assert len(table3.labels) == 13
-    assert all(len(v) == 3 for e in night.entries for v in e.specs.values())
+    (table3,) = [e for e in night.entries if e.name == "wm_table3"]
+    assert table3.kind == "comparison" and len(table3.labels) == 13
+    # three resolutions everywhere, but the one-resolution case4 gate at a coarse dp
+    (gate,) = [e for e in night.entries if e.name == "wm_case4_coarse"]
+    assert [s.variant for v in gate.specs.values() for s in v] == ["case4"]
+    assert all(len(v) == 3 for e in night.entries if e is not gate for v in e.specs.values())
 
 
 BAD_SUITES = [
