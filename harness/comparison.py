@@ -41,7 +41,6 @@ from __future__ import annotations
 import hashlib
 import io
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -52,7 +51,6 @@ import xarray as xr
 
 from . import metrics, registry, storage
 from .atomic import write_text_atomic
-from .backend_choice import parse_list
 from .cases import get_case
 from .errors import HarnessError, SpecError
 from .executor import run_many
@@ -115,19 +113,8 @@ def resolve_variants(variants: str | Sequence[str]) -> list[str]:
     return out
 
 
-def resolve_backends(backends: str | Sequence[str]) -> list[str]:
-    """Backend labels in canonical form, in order, each once: from a comma-separated
-    string (``"numba,pysph:scheme=edac"``) or a sequence of labels. The form is the
-    registry's (``canonical_label``: the one that names a run in the cache), which
-    also refuses an option the backend does not declare, before any work."""
-    text = backends if isinstance(backends, str) else ",".join(str(b) for b in backends)
-    canon = getattr(registry, "canonical_label", None)
-    out: list[str] = []
-    for choice in parse_list(text):
-        label = canon(choice.label) if canon is not None else choice.label
-        if label not in out:
-            out.append(label)
-    return out
+#: backend labels in canonical form, in order, each once (the registry's)
+resolve_backends = registry.canonical_labels
 
 
 def variant_specs(case: str, label: str, *, nx=None, dp=None, t_end=None,
@@ -279,12 +266,6 @@ def with_backend_dim(ds: xr.Dataset) -> xr.Dataset:
     return out
 
 
-def _ordered(rs: Sequence[RunResult | None], specs: Sequence[RunSpec]) -> list:
-    """``rs`` aligned with ``specs`` sorted coarse to fine (entries may be None)."""
-    order = sorted(range(len(specs)), key=lambda i: -specs[i].dp)
-    return [rs[i] for i in order]
-
-
 def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequence[str], *,
                        backends: Sequence[str] | None = None,
                        specs: Mapping[str, Sequence[RunSpec]] | None = None,
@@ -313,10 +294,11 @@ def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequenc
         grid = {(c, lab): list(runs[(c, lab)]) for c in codes for lab in labels}
         if specs is None:
             raise SpecError("comparison_dataset: give the specs of each variant with backends")
-    ordered = {k: _ordered(v, specs[k[1]]) for k, v in grid.items()}
-    ospecs = {lab: sorted(specs[lab], key=lambda s: -s.dp) for lab in labels}
+    # each variant's specs coarse to fine, and its runs (None where refused) alike
     order_idx = {lab: sorted(range(len(specs[lab])), key=lambda i: -specs[lab][i].dp)
                  for lab in labels}
+    ospecs = {lab: [specs[lab][i] for i in order_idx[lab]] for lab in labels}
+    ordered = {k: [v[i] for i in order_idx[k[1]]] for k, v in grid.items()}
     dps = [s.dp for s in ospecs[labels[0]]]
     for lab in labels:
         got = [s.dp for s in ospecs[lab]]
@@ -696,15 +678,11 @@ def plot_comparison(ds: xr.Dataset, out_dir, stem: str) -> list[Path]:
     return paths
 
 
-def _safe_label(label: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-")
-
-
 def comparison_stem(case: str, backend: str | Sequence[str], hashes: Sequence[str]) -> str:
     """``comparison_<case>_<backend[_backend...]>_<key>``: ``key`` hashes ``hashes``."""
     codes = [backend] if isinstance(backend, str) else list(backend)
     key = hashlib.sha256("|".join(sorted(hashes)).encode()).hexdigest()[:12]
-    return f"comparison_{case}_{'_'.join(_safe_label(c) for c in codes)}_{key}"
+    return f"comparison_{case}_{'_'.join(storage.safe_name(c) for c in codes)}_{key}"
 
 
 def _scheme_of(label: str) -> str:

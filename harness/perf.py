@@ -69,7 +69,6 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import resource
 import sys
 import time
@@ -82,7 +81,6 @@ import numpy as np
 import xarray as xr
 
 from . import metrics, registry, storage
-from .backend_choice import parse_list
 from .cases import get_case
 from .cli_types import SetAction, assignment, comma_list, positive_int
 from .errors import HarnessError, SpecError
@@ -199,18 +197,6 @@ def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
     return out
 
 
-def _labels(backends: str | Sequence[str]) -> list[str]:
-    """Backend labels, each once, in the registry's canonical form where it has one."""
-    text = backends if isinstance(backends, str) else ",".join(str(b) for b in backends)
-    canon = getattr(registry, "canonical_label", None)
-    out: list[str] = []
-    for choice in parse_list(text):
-        label = canon(choice.label) if canon is not None else choice.label
-        if label not in out:
-            out.append(label)
-    return out
-
-
 def _thread_counts(threads, params: dict) -> list[int]:
     if threads is None:
         return [int(float(params.get("threads", 0) or 0))]
@@ -236,10 +222,6 @@ def _thread_counts(threads, params: dict) -> list[int]:
     return out
 
 
-def _safe(label: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-")
-
-
 def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *,
          schemes: str | Sequence[str] = ("standard",), steps: int = 30,
          params: Mapping[str, Any] | None = None, repeat: int = 1, seed: int = 0,
@@ -248,7 +230,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
          progress=None) -> PerfResult:
     """Time every backend x thread count x scheme x size (see the module); write the
     perf file."""
-    names = _labels(backends)
+    names = registry.canonical_labels(backends)
     schemes = [s.strip() for s in (schemes.split(",") if isinstance(schemes, str) else schemes)
                if s.strip()]
     if not names or not schemes:
@@ -438,7 +420,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        tag = "_".join(_safe(b) for b in names)
+        tag = "_".join(storage.safe_name(b) for b in names)
         thr = "" if threads is None else "_threads" + "-".join(str(t) for t in counts)
         stem = f"perf_{case}_{tag}_{key}{'-'.join(f'{v:g}' for v in values)}{thr}"
         path = storage.write_result(ds, out / f"{stem}.nc", "perf")

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Iterable, Mapping
 
 from .backend_choice import parse as parse_label
+from .backend_choice import parse_list
 from .errors import CapabilityError, SpecError, UnknownBackendError
 from .params import Param
 from .plugins import merge
@@ -52,6 +53,7 @@ __all__ = [
     "Capabilities",
     "TextParam",
     "canonical_label",
+    "canonical_labels",
     "describe_backends",
     "format_option",
     "get_backend",
@@ -407,6 +409,19 @@ def canonical_label(label: str) -> str:
     be = get_backend(choice.label)
     given = be._label_options or {}
     return ":".join([choice.name] + [f"{k}={format_option(given[k])}" for k in sorted(given)])
+
+
+def canonical_labels(backends: str | Iterable[str]) -> list[str]:
+    """Backend labels in canonical form (:func:`canonical_label`), in order, each once:
+    from a comma-separated string (``"numba,pysph:scheme=edac"``) or a sequence of
+    labels. A bad name, option or value is refused here, before any work."""
+    text = backends if isinstance(backends, str) else ",".join(str(b) for b in backends)
+    out: list[str] = []
+    for choice in parse_list(text):
+        label = canonical_label(choice.label)
+        if label not in out:
+            out.append(label)
+    return out
 
 
 def describe_backends() -> list[BackendInfo]:

@@ -58,6 +58,7 @@ __all__ = [
     "open_result",
     "run_path",
     "backend_name_part",
+    "safe_name",
     "check_finite",
 ]
 
@@ -711,6 +712,13 @@ def open_result(
 # --------------------------------------------------------------------------
 
 _UNSAFE_NAME_CHARS = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+def safe_name(text: str) -> str:
+    """``text`` usable in a file name: each run of characters other than letters,
+    digits, ``_``, ``.`` and ``-`` becomes one ``-``, leading and trailing ``-`` go
+    (``pysph:scheme=edac`` -> ``pysph-scheme-edac``)."""
+    return _UNSAFE_NAME_CHARS.sub("-", str(text)).strip("-")
 
 
 def _name_part(field: str, value: Any) -> str:

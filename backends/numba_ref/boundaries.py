@@ -13,6 +13,8 @@ The equations are :mod:`backends.sph.equations`; their reading is in
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from numba import njit, prange
 
@@ -133,15 +135,14 @@ def first_layer(x, z, kind, normal_x, normal_z, dp):
     tree = cKDTree(pts)
     ahead = pts + dp * np.column_stack([normal_x[bound], normal_z[bound]])
     near = tree.query_ball_point(ahead, 0.5 * dp)
-    for a, i in enumerate(bound):
-        covered = False
-        for b in near[a]:
-            j = bound[b]
-            if (j != i and kind[j] == kind[i] and abs(normal_x[j] - normal_x[i]) < 1e-9
-                    and abs(normal_z[j] - normal_z[i]) < 1e-9):
-                covered = True
-                break
-        out[i] = 0 if covered else 1
+    # every (particle, candidate ahead of it) pair as two flat index arrays
+    lens = np.fromiter((len(n) for n in near), np.int64, count=bound.size)
+    i = bound[np.repeat(np.arange(bound.size), lens)]
+    j = bound[np.fromiter(itertools.chain.from_iterable(near), np.int64, count=int(lens.sum()))]
+    same = ((j != i) & (kind[j] == kind[i]) & (np.abs(normal_x[j] - normal_x[i]) < 1e-9)
+            & (np.abs(normal_z[j] - normal_z[i]) < 1e-9))
+    out[bound] = 1
+    out[i[same]] = 0
     return out
 
 
