@@ -243,3 +243,41 @@ def test_excluded_neighbours_do_not_contribute():
     # the moment matrix over fewer neighbours is smaller: det strictly decreases
     assert (c.det_a < det_full).all()
     assert not np.allclose(part, full)
+
+
+@pytest.mark.parametrize("sums", [operators.SUMS_NONE, operators.SUMS_SURFACE,
+                                  operators.SUMS_SHEPARD], ids=["none", "surface", "shepard"])
+@pytest.mark.parametrize("gradients", [False, True], ids=["nograd", "grad"])
+def test_fused_moments_pass_equals_the_separate_passes_bit_for_bit(sums, gradients):
+    # the solver's one pass (B, kernel sums, velocity gradients) must give exactly what
+    # renormalisation, surface_sums / kernel_sums and corrected_gradient give apart, on
+    # a disordered non-periodic patch with an include mask that drops some neighbours
+    from backends.numba_ref import boundaries
+    rng = np.random.default_rng(7)
+    x, z, dp = _lattice(20, perturbation=0.2, seed=3)
+    c = Cloud(x, z, dp, Domain(0.0, 1.0, 0.0, 1.0))
+    c.volume = dp * dp * rng.uniform(0.9, 1.1, c.n)
+    include = (rng.uniform(size=c.n) > 0.2).astype(np.uint8)
+    u, w = rng.normal(size=c.n), rng.normal(size=c.n)
+    t, self_w = c.tab, 0.7
+    c.renormalise(include=include)
+    ref = {"bmat": c.bmat, "det_a": c.det_a, "ok": c.ok}
+    ws, gx, gz = np.zeros(c.n), np.zeros(c.n), np.zeros(c.n)
+    if sums == operators.SUMS_SURFACE:
+        boundaries.surface_sums(t.nbr, t.count, c.wk, c.fk, t.dx, t.dz, c.volume, include,
+                                self_w, ws, gx, gz)
+    elif sums == operators.SUMS_SHEPARD:
+        operators.kernel_sums(t.nbr, t.count, c.wk, c.fk, t.dx, t.dz, c.volume, self_w, ws,
+                              gx, gz)
+    ref.update(wsum=ws, cgx=gx, cgz=gz)
+    for name, f in (("u", u), ("w", w)):
+        ref["g" + name] = c.corrected(f) if gradients else (np.zeros(c.n), np.zeros(c.n))
+    out = {k: np.zeros_like(v) for k, v in ref.items() if not k.startswith("g")}
+    grads = [np.zeros(c.n) for _ in range(4)]
+    operators.moments(t.nbr, t.dx, t.dz, t.count, c.wk, c.fk, c.volume, include, 0.05,
+                      self_w, sums, gradients, u, w, out["bmat"], out["det_a"], out["ok"],
+                      out["wsum"], out["cgx"], out["cgz"], *grads)
+    for k in ("bmat", "det_a", "ok", "wsum", "cgx", "cgz"):
+        assert np.array_equal(out[k], ref[k]), k
+    assert np.array_equal(grads[0], ref["gu"][0]) and np.array_equal(grads[1], ref["gu"][1])
+    assert np.array_equal(grads[2], ref["gw"][0]) and np.array_equal(grads[3], ref["gw"][1])

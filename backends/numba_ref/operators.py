@@ -92,3 +92,70 @@ def laplacian_weights(nbr, dxs, dzs, count, fk, volume, include, h, out):
             c = eq.laplacian_weight(volume[j], fk[i, k], dx * dx + dz * dz, eta2)
             q = eq.laplacian_moment_add(q, c, dx, dz)
         out[i, 0], out[i, 1], out[i, 2] = eq.laplacian_solve(q)
+
+
+#: what :func:`moments` sums beside B_i: nothing, eq. (19)'s surface sums
+#: (:func:`backends.numba_ref.boundaries.surface_sums`) or the Shepard sum and
+#: concentration gradient of shifting (:func:`kernel_sums`)
+SUMS_NONE, SUMS_SURFACE, SUMS_SHEPARD = 0, 1, 2
+
+
+@hot
+def moments(nbr, dxs, dzs, count, wk, fk, volume, include, min_det, self_w, sums,
+            gradients, u, w, bmat, det_a, ok, wsum, cgx, cgz, gux, guz, gwx, gwz):
+    """Every per-particle sum over the neighbour table that a force evaluation needs
+    before the interaction, in one pass (one read of the table instead of up to four):
+
+    * B_i of eq. (4) over the included neighbours, as :func:`renormalisation`;
+    * ``sums`` = SUMS_SURFACE: the sums of eq. (19) as
+      :func:`backends.numba_ref.boundaries.surface_sums`; SUMS_SHEPARD: those of
+      shifting as :func:`kernel_sums`; SUMS_NONE: neither (``wsum`` .. ``cgz`` untouched);
+    * with ``gradients``: the corrected gradients of u and w as
+      :func:`corrected_gradient` (over every neighbour, B_i applied after the sum).
+
+    Each sum adds the same terms in the same order as the separate loop, so the results
+    are bit-identical to theirs (``tests/test_operators.py``).
+    """
+    n = count.size
+    for i in prange(n):
+        a = (0.0, 0.0, 0.0)
+        vi = volume[i]
+        s = self_w if sums == SUMS_SURFACE else self_w * vi
+        g = (0.0, 0.0)
+        su = (0.0, 0.0)
+        sw = (0.0, 0.0)
+        u_i = u[i]
+        w_i = w[i]
+        for k in range(count[i]):
+            j = nbr[i, k]
+            f = fk[i, k]
+            dx = dxs[i, k]
+            dz = dzs[i, k]
+            vj = volume[j]
+            inc = include[j] != 0
+            if inc:
+                a = eq.moment_add(a, f * vj, dx, dz)
+            if sums == SUMS_SURFACE:
+                if inc:
+                    s += wk[i, k]
+                    g = eq.concentration_add(g, vj, f, dx, dz)
+            elif sums == SUMS_SHEPARD:
+                s += vj * wk[i, k]
+                g = eq.concentration_add(g, vj, f, dx, dz)
+            if gradients:
+                su = eq.gradient_add(su, vj, u_i, u[j], f, dx, dz)
+                sw = eq.gradient_add(sw, vj, w_i, w[j], f, dx, dz)
+        b00, b01, b11, det_a[i], ok[i] = eq.moment_inverse(a[0], a[1], a[2], min_det)
+        bmat[i, 0, 0] = b00
+        bmat[i, 0, 1] = b01
+        bmat[i, 1, 0] = b01
+        bmat[i, 1, 1] = b11
+        if sums == SUMS_SURFACE:
+            wsum[i] = vi * s
+            cgx[i], cgz[i] = g
+        elif sums == SUMS_SHEPARD:
+            wsum[i] = s
+            cgx[i], cgz[i] = g
+        if gradients:
+            gux[i], guz[i] = eq.apply_b(b00, b01, b11, su[0], su[1])
+            gwx[i], gwz[i] = eq.apply_b(b00, b01, b11, sw[0], sw[1])

@@ -49,7 +49,7 @@ from harness.problem import FLUID, KIND_NAMES, PISTON, Problem
 from backends.sph import equations, ids
 from backends.sph.ids import WALL_DEN_MIN
 
-from . import boundaries, forces
+from . import boundaries, forces, operators
 from .compile import Kernels, reference_kernels
 from .neighbours import VerletList, neighbour_skin
 
@@ -218,39 +218,40 @@ class Simulation(TimeLoop):
         tab.update(x, z, pb.domain, table=self.needs_table)
         t1 = time.perf_counter()
         volume = self.mass / rho
+        if self.corrected and self.has_bound:  # Table 2, steps 5-6: who stays in the neighbourhood
+            self.k.include_mask(tab.nbr, tab.dx, tab.dz, tab.count, x, z, self.kind,
+                                self.piston_back(t), self.piston is not None,
+                                0.5 * pb.dp, self.include)
+        consistent = self.laminar == ids.LAMINAR_CONSISTENT
+        gradients = consistent or bool(self.sp["shift_velocity"])
+        if self.detect_fs:  # Table 2, step 4: the sums of eq. (19)
+            sums = operators.SUMS_SURFACE
+        elif self.sp["shifting"] != 0.0:
+            sums = operators.SUMS_SHEPARD
+        else:
+            sums = operators.SUMS_NONE
+        if self.corrected or gradients:
+            # B of eq. (4) (the velocity gradient needs it in the standard scheme too),
+            # the kernel sums and the velocity gradients: one pass over the table
+            min_det = self.sp["min_det"] if self.corrected else self.sp.get("min_det", 0.05)
+            self.k.moments(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk, volume,
+                           self.include, min_det, self.self_w, sums, gradients, u, w,
+                           ev.bmat, ev.det_a, ev.b_ok, ev.wsum, ev.cgx, ev.cgz, ev.gux,
+                           ev.guz, ev.gwx, ev.gwz)
+        elif sums == operators.SUMS_SHEPARD:
+            self.k.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
+                               self.self_w, ev.wsum, ev.cgx, ev.cgz)
         if self.corrected:
-            if self.has_bound:  # Table 2, steps 5-6: who stays in the neighbourhood
-                self.k.include_mask(tab.nbr, tab.dx, tab.dz, tab.count, x, z, self.kind,
-                                    self.piston_back(t), self.piston is not None,
-                                    0.5 * pb.dp, self.include)
-            self.k.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
-                                   self.include, self.sp["min_det"], ev.bmat, ev.det_a,
-                                   ev.b_ok)
             self.corr[:] = ev.b_ok
-        needs_sums = self.sp["shifting"] != 0.0
-        if self.detect_fs:  # Table 2, step 4: eq. (19); step 7: standard operators there
-            self.k.surface_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz,
-                                volume, self.include, self.self_w, ev.wsum, ev.cgx, ev.cgz)
+        if self.detect_fs:  # step 7: the standard operators at the free surface
             self.k.free_surface_flags(self.kind, ev.det_a, ev.b_ok, ev.bmat, ev.wsum,
                                       ev.cgx, ev.cgz, self.h, self.sp["fs_det_b"],
                                       self.sp["fs_kernel_sum"], self.sp["fs_grad_sum"],
                                       self.sp["fs_norm_b"], self.fs)
             self.corr[self.fs == 1] = 0
-        elif needs_sums:
-            self.k.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
-                               self.self_w, ev.wsum, ev.cgx, ev.cgz)
-        consistent = self.laminar == ids.LAMINAR_CONSISTENT
         if consistent:
             self.k.laplacian_weights(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
                                      self.include, self.h, ev.lap_norm)
-        if consistent or self.sp["shift_velocity"]:
-            if not self.corrected:  # the velocity gradient needs B even in the standard scheme
-                self.k.renormalisation(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
-                                       self.include, self.sp.get("min_det", 0.05), ev.bmat,
-                                       ev.det_a, ev.b_ok)
-            for f, gx_, gz_ in ((u, ev.gux, ev.guz), (w, ev.gwx, ev.gwz)):
-                self.k.corrected_gradient(f, tab.nbr, tab.dx, tab.dz, tab.count, self.fk,
-                                          volume, ev.bmat, gx_, gz_)
         t2 = time.perf_counter()
         self.k.pressure(rho, pb.rho0, self.c0, self.gamma, self.sp["background_pressure"], ev.p)
         if self.wall_eq18:  # Table 2, step 3
