@@ -37,7 +37,7 @@ def force_params(h: float, c0: float, rho0: float, gamma: float, alpha: float, n
 
 
 @njit(inline="always")
-def _pair(i, k, stored, pairs, table, x, z, r2max):
+def _pair(i, k, stored, pairs, table, x, z, r2max, c_f):
     """(j, dx, dz, F_ij, within the support) of i's k-th entry: read from the stored
     table, or made from the k-th Verlet candidate (the arithmetic of
     :func:`.neighbours.compact_table`, so both give the same numbers)."""
@@ -50,7 +50,7 @@ def _pair(i, k, stored, pairs, table, x, z, r2max):
     dz = minimum_image(z[i] - z[j], pz, lz)
     if dx * dx + dz * dz >= r2max:
         return j, dx, dz, 0.0, False
-    return j, dx, dz, eq.kernel_f(kernel, np.sqrt(dx ** 2 + dz ** 2), h), True
+    return j, dx, dz, eq.kernel_f_with(kernel, np.sqrt(dx ** 2 + dz ** 2), h, c_f), True
 
 
 @hot
@@ -74,6 +74,7 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
     mass, volume, rho, u, w, p = fields
     lap_g, dudx, dudz, dwdx, dwdz = lap
     r2max = pairs[2] * pairs[2]
+    c_f = eq.kernel_factors(pairs[7], pairs[8])[1]
     entries = table[3] if stored else pairs[1]
     n = x.size
     for i in prange(n):
@@ -87,7 +88,7 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
         grad_i = (dudx[i], dudz[i], dwdx[i], dwdz[i])
         acc = (0.0, 0.0, 0.0, 0.0, 0.0)
         for k in range(entries[i]):
-            j, dx, dz, f, near = _pair(i, k, stored, pairs, table, x, z, r2max)
+            j, dx, dz, f, near = _pair(i, k, stored, pairs, table, x, z, r2max, c_f)
             if not near:
                 continue
             fluid_j = kind[j] == ids.FLUID

@@ -235,6 +235,7 @@ def compact_table(x, z, radius, lx, lz, px, pz, kernel, h, with_w, cand, ccount,
     n = x.size
     stride = nbr.shape[1]
     r2max = radius * radius
+    c_w, c_f = eq.kernel_factors(kernel, h)
     for i in prange(n):
         k = 0
         for c in range(ccount[i]):
@@ -248,8 +249,8 @@ def compact_table(x, z, radius, lx, lz, px, pz, kernel, h, with_w, cand, ccount,
                     dzs[i, k] = dz
                     r = np.sqrt(dxs[i, k] ** 2 + dzs[i, k] ** 2)
                     if with_w:
-                        wk[i, k] = eq.kernel_w(kernel, r, h)
-                    fk[i, k] = eq.kernel_f(kernel, r, h)
+                        wk[i, k] = eq.kernel_w_with(kernel, r, h, c_w)
+                    fk[i, k] = eq.kernel_f_with(kernel, r, h, c_f)
                 k += 1
         counts[i] = k
     return np.max(counts) if n > 0 else 0

@@ -32,15 +32,24 @@ F = float
 # -- smoothing kernels: W and F = (1/r) dW/dr, q = r / h ------------------------------
 
 def wendland_w(q, h):
-    a = F(7.0) / (F(4.0) * F(math.pi) * h * h)
-    t = F(1.0) - F(0.5) * q
-    return a * t * t * t * t * (F(2.0) * q + F(1.0))
+    return wendland_w_scaled(q, F(7.0) / (F(4.0) * F(math.pi) * h * h))
 
 
 def wendland_f(q, h):
     a = F(7.0) / (F(4.0) * F(math.pi) * h * h)
+    return wendland_f_scaled(q, F(-5.0) * a / (h * h))
+
+
+def wendland_w_scaled(q, a):
+    """Wendland C2 W with its factor a = a_D = 7 / (4 pi h^2) given."""
     t = F(1.0) - F(0.5) * q
-    return F(-5.0) * a / (h * h) * t * t * t
+    return a * t * t * t * t * (F(2.0) * q + F(1.0))
+
+
+def wendland_f_scaled(q, c):
+    """Wendland C2 F = (1/r) dW/dr with its factor c = -5 a_D / h^2 given."""
+    t = F(1.0) - F(0.5) * q
+    return c * t * t * t
 
 
 def cubic_w(q, h):
@@ -73,6 +82,34 @@ def kernel_f(kernel, r, h):
     if q >= F(SUPPORT):
         return F(0.0)
     return wendland_f(q, h) if kernel == WENDLAND else cubic_f(q, h)
+
+
+def kernel_factors(kernel, h):
+    """(c_w, c_f): the factors of W and F that depend on h alone, for
+    :func:`kernel_w_with` and :func:`kernel_f_with` in a loop over pairs (made once per
+    loop, not once per pair: the compiler does not hoist them out of the branches).
+    Wendland C2: (a_D, -5 a_D / h^2); the cubic spline takes none (0, 0)."""
+    if kernel == WENDLAND:
+        a = F(7.0) / (F(4.0) * F(math.pi) * h * h)
+        return a, F(-5.0) * a / (h * h)
+    return F(0.0), F(0.0)
+
+
+def kernel_w_with(kernel, r, h, c_w):
+    """:func:`kernel_w` with the factor of :func:`kernel_factors` given: the same
+    arithmetic, so the same number to the last bit."""
+    q = r / h
+    if q >= F(SUPPORT):
+        return F(0.0)
+    return wendland_w_scaled(q, c_w) if kernel == WENDLAND else cubic_w(q, h)
+
+
+def kernel_f_with(kernel, r, h, c_f):
+    """:func:`kernel_f` with the factor of :func:`kernel_factors` given (bit-identical)."""
+    q = r / h
+    if q >= F(SUPPORT):
+        return F(0.0)
+    return wendland_f_scaled(q, c_f) if kernel == WENDLAND else cubic_f(q, h)
 
 
 def eta_squared(h):
