@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import xarray as xr
 
-from harness.checkpoint import StopGuard
+from harness.checkpoint import EXTRA_FIELDS, StopGuard
 from harness.problem import FLAG_ETA_NONE, FLAG_VELOCITY_THIN, FLUID, Problem, add_diverged_state
 
 #: the probe variables of a run's Dataset, on (time, probe)
@@ -121,6 +121,10 @@ class TimeLoop:
     * ``host_fields()`` / ``load_fields(fields)``: x, z, u, w, rho as float64 host
       arrays in the problem's order, the state a checkpoint holds;
     * ``phase_times()`` / ``load_phase_times(d)``: the wall seconds per phase;
+    * optionally ``extra_fields()`` / ``load_extra_fields(d)``: further per-particle
+      state a checkpoint must carry for a resumed run to go on as the straight one
+      (the free-surface flags under their hysteresis, ``free_surface``), float64 arrays
+      in the problem's order (names in :data:`harness.checkpoint.EXTRA_FIELDS`);
     * optionally ``extra_attrs()`` (more Dataset attributes) and ``counters``
       (names of further integer attributes a checkpoint carries, in ``stats``).
     """
@@ -134,13 +138,20 @@ class TimeLoop:
     def extra_attrs(self) -> dict:
         return {}
 
+    def extra_fields(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def load_extra_fields(self, fields: dict[str, np.ndarray]) -> None:
+        pass
+
     # -- checkpoints ----------------------------------------------------------
     def save_state(self, rec: Record, wall: float):
         """The run so far as a :class:`harness.checkpoint.RunState` (problem order)."""
         from harness.checkpoint import RunState
 
         stats = {**self.stats, **{k: int(getattr(self, k)) for k in self.counters}}
-        return RunState(t=self.t, steps=self.steps, fields=self.host_fields(),
+        return RunState(t=self.t, steps=self.steps,
+                        fields={**self.host_fields(), **self.extra_fields()},
                         snapshot_times=list(rec.snapshot_times),
                         snapshots=list(rec.snapshots), probe_times=list(rec.sample_times),
                         probe_samples=list(rec.samples), dt_min=self.dt_min,
@@ -149,7 +160,10 @@ class TimeLoop:
 
     def restore(self, st) -> Record:
         """Continue from a :class:`harness.checkpoint.RunState`; what it had taken."""
-        self.load_fields({k: np.asarray(v, float) for k, v in st.fields.items()})
+        self.load_fields({k: np.asarray(v, float) for k, v in st.fields.items()
+                          if k not in EXTRA_FIELDS})
+        self.load_extra_fields({k: np.asarray(v, float) for k, v in st.fields.items()
+                                if k in EXTRA_FIELDS})
         self.t, self.steps = float(st.t), int(st.steps)
         self.dt_min, self.dt_max = st.dt_min, st.dt_max
         self.load_phase_times({k: float(st.phase_times.get(k, 0.0))

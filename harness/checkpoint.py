@@ -49,6 +49,12 @@ from .errors import HarnessError
 from .spec import RunSpec
 
 FIELDS = ("x", "z", "u", "w", "rho")
+#: per-particle state beyond the fields that a backend may hand a checkpoint
+#: (``extra_fields()`` of :class:`backends.driver.TimeLoop`): the free-surface flags,
+#: which their hysteresis (scheme parameter ``fs_det_release``) carries from one force
+#: evaluation to the next; absent from a finished run file, so a run resumed from one
+#: detects the free surface afresh at its first evaluation
+EXTRA_FIELDS = ("free_surface",)
 SNAPSHOT_FIELDS = ("x", "z", "u", "w", "p", "rho")
 PROBE_FIELDS = ("probe_u", "probe_w", "probe_eta", "probe_flag")
 #: spec fields that may differ between a run and the run it resumes: how long it
@@ -207,6 +213,9 @@ def to_tree(state: RunState, spec: RunSpec, backend: str, backend_version: str) 
     n = state.fields["x"].size
     root = xr.Dataset({k: (("particle",), np.asarray(state.fields[k], float)) for k in FIELDS},
                       coords={"particle": np.arange(n)})
+    for k in EXTRA_FIELDS:
+        if k in state.fields:
+            root[k] = (("particle",), np.asarray(state.fields[k], float))
     root.attrs = {
         "title": f"sph-harness checkpoint: {spec.case} / {spec.scheme} on {backend}",
         "t": float(state.t), "steps": int(state.steps),
@@ -273,6 +282,7 @@ def read(path: str | Path) -> Stored:
     try:
         root = tree.to_dataset()
         fields = {k: np.asarray(root[k].values, float) for k in FIELDS}
+        fields.update({k: np.asarray(root[k].values, float) for k in EXTRA_FIELDS if k in root})
         snaps = tree["snapshots"].to_dataset()
         probes = tree["probes"].to_dataset()
         st = RunState(

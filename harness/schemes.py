@@ -126,6 +126,10 @@ _CORRECTED = (
     Param("fs_norm_b", 0.0, "1", "eq. (19), fourth criterion, ANDed when > 0: free surface "
           "where the Frobenius norm |B_i| > this (paper: 2); default 0, left out",
           lo=0.0, hi=100.0),
+    Param("fs_det_release", 0.0, "1", "hysteresis of the free-surface flag: a particle "
+          "flagged at the previous force evaluation stays flagged while det(A_i) <= this "
+          "(<= fs_det_b: none, the flag is eq. (19)'s alone); docs/free-surface.md",
+          lo=0.0, hi=2.0),
     Param("min_det", 0.05, "1", "B_i is used only where det of its inverse exceeds this; "
           "otherwise the particle falls back to the standard gradient", lo=0.0, hi=1.0),
 )

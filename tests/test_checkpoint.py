@@ -87,6 +87,40 @@ def test_a_killed_run_resumes_from_its_checkpoint(tmp_path, monkeypatch):
     _same_run(straight, resumed)
 
 
+def test_the_free_surface_flags_under_hysteresis_travel_with_the_checkpoint(tmp_path):
+    # with a hysteresis (fs_det_release) the flags are state: a flagged particle stays
+    # flagged while det A_i <= the release value. The checkpoint must hand them to the
+    # resumed run: here interior particles (det A_i ~ 1, which eq. (19) alone never
+    # flags) carry a flag, as after a wave has passed over them, and after a write and a
+    # read of the checkpoint file the resumed solver holds exactly these flags and goes
+    # on as the original does.
+    from harness.cases import get_case
+    from backends.driver import Record
+
+    spec = _wave(0.3, fs_det_release=1.5)
+    pb = get_case("wavemaker").build(spec)
+    first = solver.Simulation(pb)
+    for _ in range(5):
+        first.step(1.0)
+    interior = np.flatnonzero((first.kind == 0) & (first.ev.det_a > 0.9))[:7]
+    first.fs[interior] = 1
+    state = first.save_state(Record(), 0.0)
+    assert state.fields["free_surface"][interior].all()
+    path = tmp_path / "state.ckpt.nc"
+    checkpoint.write(path, state, spec, "numba", "test")
+    again = solver.Simulation(pb)
+    again.restore(checkpoint.read(path).state)
+    np.testing.assert_array_equal(again.fs, first.fs)
+    for _ in range(5):
+        first.step(1.0)
+        again.step(1.0)
+    for k in ("x", "z", "u", "w", "rho"):
+        np.testing.assert_array_equal(getattr(again, k), getattr(first, k), err_msg=k)
+    # without the hysteresis nothing but the fields is state
+    plain = solver.Simulation(get_case("wavemaker").build(_wave(0.3)))
+    assert "free_surface" not in plain.save_state(Record(), 0.0).fields
+
+
 def test_periodic_checkpoints_are_written_and_readable(tmp_path):
     spec = _tg(0.05)
     seen = []

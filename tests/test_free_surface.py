@@ -144,3 +144,26 @@ def test_the_literal_reading_diverges_where_the_default_runs():
         assert res.status == status, (variant, res.reason)
         if status == "diverged":
             assert 2.4 < float(res.tree.attrs["diverged_time"]) < 3.0
+
+
+def test_the_hysteresis_holds_a_flag_until_det_a_passes_the_release_value():
+    """fs_det_release: a particle flagged at the previous evaluation keeps its flag while
+    det A_i <= the release value; an unflagged one is flagged by eq. (19) alone; a release
+    value <= fs_det_b is no hysteresis."""
+    from backends.numba_ref import boundaries
+    det = np.array([0.60, 0.70, 0.70, 0.79, 0.81, 0.90, 0.60])
+    before = np.array([0, 0, 1, 1, 1, 1, 1], np.uint8)
+    n = det.size
+    kind = np.full(n, FLUID, np.int8)
+    kind[-1] = 1  # a wall particle is never flagged
+    bmat = np.tile(np.eye(2), (n, 1, 1))
+
+    def flags(release):
+        fs = before.copy()
+        boundaries.free_surface_flags(kind, det, np.ones(n, np.uint8), bmat, np.ones(n),
+                                      np.zeros(n), np.zeros(n), 0.1, 0.65, 0.0, 0.0, 0.0,
+                                      release, fs)
+        return fs.tolist()
+
+    assert flags(0.80) == [1, 0, 1, 1, 0, 0, 0]
+    assert flags(0.0) == flags(0.65) == [1, 0, 0, 0, 0, 0, 0]

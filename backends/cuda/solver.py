@@ -213,7 +213,8 @@ class CudaSimulation(TimeLoop):
         if self.detect_fs:  # Table 2, step 4: eq. (19); step 7: standard operators there
             k["free_surface"][bp, th](self.kind, self.det_a, self.ok, self.bmat, self.wsum,
                                       self.cg, h, F(sp["fs_det_b"]), F(sp["fs_kernel_sum"]),
-                                      F(sp["fs_grad_sum"]), F(sp["fs_norm_b"]), self.fs,
+                                      F(sp["fs_grad_sum"]), F(sp["fs_norm_b"]),
+                                      F(sp["fs_det_release"]), self.fs,
                                       self.corr)
         self.ev[e0 + 2].record()
         gx, gz = F(pb.gravity[0]), F(pb.gravity[1])
@@ -339,6 +340,20 @@ class CudaSimulation(TimeLoop):
     def load_fields(self, fields: dict[str, np.ndarray]) -> None:
         for n, a in zip(self.s.names, self.s.fields()):
             a.copy_to_device(np.ascontiguousarray(fields[n], self.F))
+
+    @property
+    def holds_flags(self) -> bool:
+        """Whether the free-surface flags carry over between evaluations (hysteresis)."""
+        return self.detect_fs and self.sp["fs_det_release"] > self.sp["fs_det_b"]
+
+    def extra_fields(self) -> dict[str, np.ndarray]:
+        return ({"free_surface": self.fs.copy_to_host().astype(np.float64)}
+                if self.holds_flags else {})
+
+    def load_extra_fields(self, fields: dict[str, np.ndarray]) -> None:
+        if self.holds_flags and "free_surface" in fields:
+            flags = (np.asarray(fields["free_surface"]) != 0).astype(self.fs.dtype)
+            self.fs.copy_to_device(np.ascontiguousarray(flags))
 
     def snapshot(self) -> dict[str, np.ndarray]:
         F = self.F

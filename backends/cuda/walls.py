@@ -49,17 +49,19 @@ def build(F, threads: int, separation):
 
     @cuda.jit
     def free_surface(kind, det_a, ok, bmat, wsum, cg, h, t_det, t_sum, t_grad, t_normb,
-                     fs, corr):
-        """fs_i = 1 for the fluid particles that meet eq. (19); then corr_i = 0."""
+                     t_release, fs, corr):
+        """fs_i = 1 for the fluid particles that meet eq. (19) or were flagged before and
+        are held (its hysteresis); then corr_i = 0."""
         i = cuda.grid(1)
         if i >= kind.size:
             return
         if kind[i] != FLUID:
             fs[i] = 0
             return
-        if eq.free_surface_eq19(det_a[i], wsum[i], cg[0, i], cg[1, i], ok[i] == 1,
-                                bmat[0, i], bmat[1, i], bmat[2, i], h,
-                                (t_det, t_sum, t_grad, t_normb)):
+        if (eq.free_surface_eq19(det_a[i], wsum[i], cg[0, i], cg[1, i], ok[i] == 1,
+                                 bmat[0, i], bmat[1, i], bmat[2, i], h,
+                                 (t_det, t_sum, t_grad, t_normb))
+                or eq.free_surface_held(fs[i], det_a[i], t_release)):
             fs[i] = 1
             corr[i] = 0
         else:

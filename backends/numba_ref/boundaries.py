@@ -55,9 +55,11 @@ def surface_sums(nbr, count, wk, fk, dxs, dzs, volume, include, self_w, wsum, cg
 
 @hot
 def free_surface_flags(kind, det_a, b_ok, bmat, wsum, cgx, cgz, h, t_det, t_sum, t_grad,
-                       t_normb, fs):
+                       t_normb, t_release, fs):
     """fs[i] = 1 for the fluid particles that meet eq. (19): det A_i <= t_det and each
-    further criterion whose threshold is > 0 (:func:`backends.sph.equations.free_surface_eq19`)."""
+    further criterion whose threshold is > 0 (:func:`backends.sph.equations.free_surface_eq19`),
+    or that were flagged (``fs`` on entry: the previous evaluation's flags) and have
+    det A_i <= t_release (:func:`backends.sph.equations.free_surface_held`)."""
     for i in prange(kind.size):
         if kind[i] != FLUID:
             fs[i] = 0
@@ -65,7 +67,8 @@ def free_surface_flags(kind, det_a, b_ok, bmat, wsum, cgx, cgz, h, t_det, t_sum,
         at_surface = eq.free_surface_eq19(det_a[i], wsum[i], cgx[i], cgz[i], b_ok[i],
                                           bmat[i, 0, 0], bmat[i, 0, 1], bmat[i, 1, 1], h,
                                           (t_det, t_sum, t_grad, t_normb))
-        fs[i] = 1 if at_surface else 0
+        held = eq.free_surface_held(fs[i], det_a[i], t_release)
+        fs[i] = 1 if (at_surface or held) else 0
 
 
 @hot

@@ -247,7 +247,8 @@ class Simulation(TimeLoop):
             self.k.free_surface_flags(self.kind, ev.det_a, ev.b_ok, ev.bmat, ev.wsum,
                                       ev.cgx, ev.cgz, self.h, self.sp["fs_det_b"],
                                       self.sp["fs_kernel_sum"], self.sp["fs_grad_sum"],
-                                      self.sp["fs_norm_b"], self.fs)
+                                      self.sp["fs_norm_b"], self.sp["fs_det_release"],
+                                      self.fs)
             self.corr[self.fs == 1] = 0
         if consistent:
             self.k.laplacian_weights(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
@@ -465,6 +466,20 @@ class Simulation(TimeLoop):
         for k in ("x", "z", "u", "w", "rho"):
             a = np.asarray(fields[k], float)[self.index]
             setattr(self, k, a if k in ("x", "z") else a.astype(self.dtype))
+
+    @property
+    def holds_flags(self) -> bool:
+        """Whether the free-surface flags carry over between evaluations (hysteresis)."""
+        return self.detect_fs and self.sp["fs_det_release"] > self.sp["fs_det_b"]
+
+    def extra_fields(self) -> dict[str, np.ndarray]:
+        """The free-surface flags where their hysteresis makes them state."""
+        return {"free_surface": self.in_problem_order(self.fs.astype(float))} \
+            if self.holds_flags else {}
+
+    def load_extra_fields(self, fields: dict[str, np.ndarray]) -> None:
+        if self.holds_flags and "free_surface" in fields:
+            self.fs[:] = (np.asarray(fields["free_surface"])[self.index] != 0)
 
     def phase_times(self) -> dict[str, float]:
         return dict(self.times.__dict__)

@@ -364,6 +364,15 @@ def free_surface_eq19(det_a, wsum, cgx, cgz, b_ok, b00, b01, b11, h, limits):
     return c1 and c2 and c3 and c4
 
 
+def free_surface_held(flagged_before, det_a, t_release):
+    """The hysteresis of eq. (19)'s flag: a particle flagged at the previous force
+    evaluation stays flagged while det A_i <= ``t_release`` (> t_det), so that a
+    particle whose det A_i hovers about t_det does not switch between the standard and
+    the corrected operators from one evaluation to the next (t_release <= t_det: no
+    hysteresis, the flag is eq. (19)'s alone)."""
+    return flagged_before != 0 and det_a <= t_release
+
+
 def wall_offset(dx, dz, nx, nz):
     """(dn, dt): the offset r_i - r_j = (dx, dz) of a fluid particle i from boundary
     particle j, along j's normal (nx, nz) into the fluid and along its tangent (-nz, nx)."""
