@@ -31,15 +31,6 @@ F = float
 
 # -- smoothing kernels: W and F = (1/r) dW/dr, q = r / h ------------------------------
 
-def wendland_w(q, h):
-    return wendland_w_scaled(q, F(7.0) / (F(4.0) * F(math.pi) * h * h))
-
-
-def wendland_f(q, h):
-    a = F(7.0) / (F(4.0) * F(math.pi) * h * h)
-    return wendland_f_scaled(q, F(-5.0) * a / (h * h))
-
-
 def wendland_w_scaled(q, a):
     """Wendland C2 W with its factor a = a_D = 7 / (4 pi h^2) given."""
     t = F(1.0) - F(0.5) * q
@@ -70,24 +61,19 @@ def cubic_f(q, h):
 
 def kernel_w(kernel, r, h):
     """W(r, h) of ``kernel`` (Wendland C2 or cubic B-spline), 0 beyond SUPPORT h."""
-    q = r / h
-    if q >= F(SUPPORT):
-        return F(0.0)
-    return wendland_w(q, h) if kernel == WENDLAND else cubic_w(q, h)
+    return kernel_w_with(kernel, r, h, kernel_factors(kernel, h)[0])
 
 
 def kernel_f(kernel, r, h):
     """(1/r) dW/dr; finite as r -> 0 (-5 a_D / h^2, -3 sigma / h^2)."""
-    q = r / h
-    if q >= F(SUPPORT):
-        return F(0.0)
-    return wendland_f(q, h) if kernel == WENDLAND else cubic_f(q, h)
+    return kernel_f_with(kernel, r, h, kernel_factors(kernel, h)[1])
 
 
 def kernel_factors(kernel, h):
     """(c_w, c_f): the factors of W and F that depend on h alone, for
     :func:`kernel_w_with` and :func:`kernel_f_with` in a loop over pairs (made once per
-    loop, not once per pair: the compiler does not hoist them out of the branches).
+    loop instead of once per pair; on the idle machine no step-level gain was measurable,
+    ``docs/performance.md``).
     Wendland C2: (a_D, -5 a_D / h^2); the cubic spline takes none (0, 0)."""
     if kernel == WENDLAND:
         a = F(7.0) / (F(4.0) * F(math.pi) * h * h)
@@ -96,8 +82,8 @@ def kernel_factors(kernel, h):
 
 
 def kernel_w_with(kernel, r, h, c_w):
-    """:func:`kernel_w` with the factor of :func:`kernel_factors` given: the same
-    arithmetic, so the same number to the last bit."""
+    """:func:`kernel_w` with the factor of :func:`kernel_factors` made by the caller,
+    once per loop (the same arithmetic, so the same number to the last bit)."""
     q = r / h
     if q >= F(SUPPORT):
         return F(0.0)
