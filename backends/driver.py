@@ -229,7 +229,12 @@ class TimeLoop:
                     break
                 target = out_times[0] if out_times else spec.t_end
                 if k_sample < n_samples:
-                    target = min(target, k_sample * interval)
+                    # an output time within eps of a probe sample is the same instant:
+                    # the step lands on the sample's value (k x interval, which can be
+                    # an ulp off the decimal output time), so that the steps, and with
+                    # them every result, do not depend on the output times asked for
+                    t_sample = k_sample * interval
+                    target = t_sample if abs(t_sample - target) <= eps else min(target, t_sample)
                 dt = self.step(target - t)
                 t = t + dt
                 if abs(target - t) <= eps:

@@ -69,10 +69,10 @@ class Toy(TimeLoop):
         return {"calls": self.calls}
 
 
-def _problem(t_end=1.0, output_times=(0.0, 0.5, 1.0), max_steps=0):
+def _problem(t_end=1.0, output_times=(0.0, 0.5, 1.0), max_steps=0, interval=0.25):
     spec = SimpleNamespace(t_end=t_end, output_times=output_times,
                            scheme_params={"max_steps": max_steps})
-    return SimpleNamespace(spec=spec, n=4, kind=np.zeros(4, np.int8), probe_interval=0.25,
+    return SimpleNamespace(spec=spec, n=4, kind=np.zeros(4, np.int8), probe_interval=interval,
                            probes=np.zeros((1, 2)), eta_probes=np.zeros(0), resume=None,
                            checkpoint=None)
 
@@ -87,6 +87,20 @@ def test_steps_land_on_output_and_probe_times():
     assert ds.attrs["steps"] == ds.attrs["calls"] == 4 * 9  # 0.25 = 8 x 0.03 + 0.01
     assert ds.attrs["dt_min"] == pytest.approx(0.01) and ds.attrs["dt_max"] == 0.03
     assert ds.attrs["time_forces"] == ds.attrs["steps"]
+
+
+def test_output_times_on_the_probe_grid_do_not_change_the_steps():
+    # 3 x 0.1 = 0.30000000000000004 and 7 x 0.1 = 0.7000000000000001 are an ulp off the
+    # decimal output times 0.3 and 0.7: a step must land on the sample's value either
+    # way, or a run with snapshots would take different steps from one without
+    plain = Toy(_problem(output_times=(0.0, 1.0), interval=0.1)).run()
+    snaps = Toy(_problem(output_times=(0.0, 0.3, 0.6, 0.7, 1.0), interval=0.1)).run()
+    assert 3 * 0.1 != 0.3 and 7 * 0.1 != 0.7  # the premise of the test
+    assert snaps.attrs["steps"] == plain.attrs["steps"]
+    np.testing.assert_array_equal(snaps["probe_u"].values, plain["probe_u"].values)
+    np.testing.assert_array_equal(snaps["time"].values, plain["time"].values)
+    np.testing.assert_array_equal(snaps["snapshot_time"].values, [0.0, 0.3, 0.6, 0.7, 1.0])
+    np.testing.assert_array_equal(snaps["x"].values[-1], plain["x"].values[-1])
 
 
 def test_a_run_resumed_from_any_checkpoint_equals_the_straight_run():
