@@ -63,6 +63,12 @@ _COMMON = (
           "to the boundary pressure. Either way a run fails as diverged at the first fluid "
           "particle behind the piston or past a wall's first particle layer "
           "(docs/free-surface.md)", kind="choice", choices=("none", "kinematic")),
+    Param("continuity_form", "scheme", "", "density rate of a particle that takes the "
+          "corrected operators: 'scheme' is the scheme's own (eq. (16) in the corrected "
+          "scheme), 'standard' takes eq. (8) there too and keeps the corrected momentum "
+          "eq. (17); eq. (16) does not follow the particles' volumes, so the fluid "
+          "expands unseen by its density (docs/wavemaker-window.md); the standard scheme "
+          "takes eq. (8) either way", kind="choice", choices=("scheme", "standard")),
     # -- how a backend executes the scheme (see EXECUTION_DEFAULTS)
     Param("max_steps", 0, "1", "stop after this many time steps, with a snapshot of the "
           "state reached (0: run to t_end)", kind="int", lo=0, hi=10**9),
@@ -90,7 +96,8 @@ _COMMON = (
 #: of RunSpec.to_dict (hence of spec_json and of content_hash), so every spec written
 #: before they existed keeps its hash and its cached runs; RunSpec.from_json fills them in.
 EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
-                      "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none"}
+                      "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none",
+                      "continuity_form": "scheme"}
 
 # Eq. (19)'s free-surface criteria (docs/free-surface.md has the measurements).
 # Readings: "det(B_i) <= 0.65" is det of the moment matrix A_i = B_i^-1 (det(B_i) itself

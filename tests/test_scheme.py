@@ -142,6 +142,26 @@ def test_density_rate_of_a_compressive_field(scheme):
         assert 0.02 < 1 - mult[64] < 0.05
 
 
+def test_continuity_form_standard_takes_eq8_and_keeps_the_corrected_momentum():
+    # continuity_form=standard: a particle with the corrected operators takes eq. (8) for
+    # its density rate, i.e. exactly the standard scheme's (same h), with the standard
+    # operator's 3.6 % lattice plateau, and its acceleration stays eq. (17)'s
+    k = 2 * math.pi
+    sims = {name: _sim(scheme, nx=32, ddt="none", coefh=0.85, **over)
+            for name, scheme, over in (("standard", "standard", {}),
+                                       ("corrected", "corrected", {}),
+                                       ("mixed", "corrected", {"continuity_form": "standard"}))}
+    for sim in sims.values():
+        u = np.sin(k * sim.x)
+        sim.evaluate(sim.x, sim.z, u, np.zeros_like(u), sim.rho)
+    scale = float(np.abs(sims["standard"].ev.drho).max())
+    np.testing.assert_allclose(sims["mixed"].ev.drho, sims["standard"].ev.drho, rtol=0,
+                               atol=1e-12 * scale)
+    assert np.abs(sims["corrected"].ev.drho - sims["standard"].ev.drho).max() > 1e-3 * scale
+    np.testing.assert_array_equal(sims["mixed"].ev.ax, sims["corrected"].ev.ax)
+    np.testing.assert_array_equal(sims["mixed"].ev.az, sims["corrected"].ev.az)
+
+
 def _acceleration_error(scheme, nx):
     sim = _sim(scheme, nx=nx)
     sim.evaluate(sim.x, sim.z, sim.u, sim.w, sim.rho)

@@ -101,8 +101,8 @@ def build(F, separation):
     @cuda.jit
     def interact(x, z, u, w, rho, p, vol, mass, kind, moves, include, corr, nbr, count, lx,
                  lz, px, pz, kernel, h, c0, rho0, b_eos, alpha, nu, delta, artificial,
-                 laminar, diffusion, a, c2, c3, c4, c5, gx, gz, hold_bound, bmat, lap, grad,
-                 ax, az, drho, mu_out):
+                 laminar, diffusion, continuity, a, c2, c3, c4, c5, gx, gz, hold_bound, bmat,
+                 lap, grad, ax, az, drho, mu_out):
         """``artificial``, ``laminar``, ``diffusion``: the terms of ``pairs.prm``;
         ``a, c2 .. c5``: Fourtakas's series; ``hold_bound``: boundary density rate 0
         (eq. (18) gives their pressure)."""
@@ -110,7 +110,7 @@ def build(F, separation):
         if i >= x.size:
             return
         prm = (h, eq.eta_squared(h), c0, rho0, b_eos, alpha, nu, delta, gx, gz, artificial,
-               laminar, diffusion, a, c2, c3, c4, c5)
+               laminar, diffusion, a, c2, c3, c4, c5, continuity)
         xi = x[i]
         zi = z[i]
         rho_i = rho[i]

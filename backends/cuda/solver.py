@@ -229,6 +229,7 @@ class CudaSimulation(TimeLoop):
                               self.kernel, h, F(self.c0), F(pb.rho0), F(self.b_eos),
                               F(sp["alpha"]), F(pb.nu), F(sp["ddt_coefficient"]),
                               ids.has_artificial(self.visc), self.laminar, self.diffusion,
+                              ids.CONTINUITY_FORMS[sp.get("continuity_form", "scheme")],
                               *(F(c) for c in self.series), gx, gz, self.wall_eq18,
                               self.bmat, self.lap, self.grad, self.ax, self.az, self.drho,
                               self.mu)

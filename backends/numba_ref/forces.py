@@ -22,18 +22,20 @@ from .neighbours import minimum_image
 
 #: the scalars of the interaction pass: ``prm`` of :mod:`backends.sph.pairs`
 ForceParams = namedtuple("ForceParams", "h eta2 c0 rho0 b_eos alpha nu delta gx gz "
-                                        "artificial laminar diffusion a c2 c3 c4 c5")
+                                        "artificial laminar diffusion a c2 c3 c4 c5 "
+                                        "continuity")
 
 
 def force_params(h: float, c0: float, rho0: float, gamma: float, alpha: float, nu: float,
                  delta: float, gx: float, gz: float, visc: int, ddt: int,
-                 laminar_form: str) -> ForceParams:
+                 laminar_form: str, continuity_form: str = "scheme") -> ForceParams:
     """The :class:`ForceParams` of a run (host side, float64)."""
     return ForceParams(h, equations.eta_squared(h), c0, rho0,
                        equations.tait_coefficient(c0, rho0, gamma), alpha, nu, delta, gx, gz,
                        ids.has_artificial(visc), ids.laminar_form(visc, laminar_form),
                        ids.diffusion_form(ddt, gx, gz),
-                       *equations.hydrostatic_coefficients(gamma))
+                       *equations.hydrostatic_coefficients(gamma),
+                       ids.CONTINUITY_FORMS[continuity_form])
 
 
 @njit(inline="always")

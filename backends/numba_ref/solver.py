@@ -115,7 +115,7 @@ class Simulation(TimeLoop):
         self.force_params = forces.force_params(
             self.h, self.c0, problem.rho0, self.gamma, sp["alpha"], problem.nu,
             sp["ddt_coefficient"], problem.gravity[0], problem.gravity[1], self.visc,
-            self.ddt, sp["laminar_form"])
+            self.ddt, sp["laminar_form"], sp.get("continuity_form", "scheme"))
         self.progress = progress
         n = problem.n
         self.x, self.z = problem.x.copy(), problem.z.copy()

@@ -30,6 +30,11 @@ DDT_IDS = {"none": DDT_NONE, "molteni": DDT_MOLTENI, "fourtakas": DDT_FOURTAKAS}
 LAMINAR_NONE, LAMINAR_LO_SHAO, LAMINAR_CONSISTENT = 0, 1, 2
 LAMINAR_FORMS = {"lo_shao": LAMINAR_LO_SHAO, "consistent": LAMINAR_CONSISTENT}
 
+#: the continuity equation of a particle that takes the corrected operators
+#: (``scheme_params["continuity_form"]``): eq. (16) (the scheme's own) or eq. (8)
+CONTINUITY_SCHEME, CONTINUITY_STANDARD = 0, 1
+CONTINUITY_FORMS = {"scheme": CONTINUITY_SCHEME, "standard": CONTINUITY_STANDARD}
+
 #: per boundary particle, how its pressure was found (eq. (18) or its fallbacks)
 WP_NONE, WP_EQ18, WP_EXTRAPOLATED, WP_NO_FLUID = 0, 1, 2, 3
 

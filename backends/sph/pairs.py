@@ -8,9 +8,12 @@ corrected scheme falls back to the standard operators on free-surface particles 
 where B_i was not formed (Table 2, step 7); the standard scheme passes False.
 
 ``prm`` = (h, eta2, c0, rho0, B, alpha, nu, delta, gx, gz, artificial, laminar,
-diffusion, a, c2, c3, c4, c5): ``artificial`` switches eq. (10) on, ``laminar`` is an
-``ids.LAMINAR_*`` code, ``diffusion`` an ``ids.DDT_*`` code (``ids.diffusion_form``),
-(a, c2 .. c5) Fourtakas's series (``equations.hydrostatic_coefficients``).
+diffusion, a, c2, c3, c4, c5, continuity): ``artificial`` switches eq. (10) on,
+``laminar`` is an ``ids.LAMINAR_*`` code, ``diffusion`` an ``ids.DDT_*`` code
+(``ids.diffusion_form``), (a, c2 .. c5) Fourtakas's series
+(``equations.hydrostatic_coefficients``), ``continuity`` an ``ids.CONTINUITY_*`` code:
+with CONTINUITY_STANDARD a particle with the corrected operators still takes eq. (8)
+for its density rate (the corrected momentum eq. (17) is unchanged).
 """
 
 from __future__ import annotations
@@ -20,7 +23,9 @@ from .equations import (
     diffusion_fourtakas, diffusion_molteni_eq11, laminar_consistent, laminar_lo_shao,
     momentum_eq9, momentum_eq17, viscous_mu,
 )
-from .ids import DDT_FOURTAKAS, DDT_MOLTENI, LAMINAR_CONSISTENT, LAMINAR_LO_SHAO
+from .ids import (
+    CONTINUITY_STANDARD, DDT_FOURTAKAS, DDT_MOLTENI, LAMINAR_CONSISTENT, LAMINAR_LO_SHAO,
+)
 
 
 def interacts(fluid_i, fluid_j, included_j):
@@ -41,7 +46,7 @@ def interaction_add(acc, corrected, own, b, other, dx, dz, f, prm, g_i, grad_i):
     rho_i, p_i, u_i, w_i, fluid_i, moves_i = own
     m_j, vol_j, rho_j, p_j, u_j, w_j, fluid_j = other
     (h, eta2, c0, rho0, b_eos, alpha, nu, delta, gx, gz, artificial, laminar, diffusion,
-     a, c2, c3, c4, c5) = prm
+     a, c2, c3, c4, c5, continuity) = prm
     r2 = dx * dx + dz * dz
     vx = u_i - u_j
     vz = w_i - w_j
@@ -53,7 +58,10 @@ def interaction_add(acc, corrected, own, b, other, dx, dz, f, prm, g_i, grad_i):
     gwz = f * dz
     if corrected:
         cgx, cgz = apply_b(b[0], b[1], b[2], gwx, gwz)
-        dr += continuity_eq16(vol_j, vx, vz, cgx, cgz)
+        if continuity == CONTINUITY_STANDARD:
+            dr += continuity_eq8(vol_j, vx, vz, gwx, gwz)
+        else:
+            dr += continuity_eq16(vol_j, vx, vz, cgx, cgz)
     else:
         cgx, cgz = gwx, gwz
         dr += continuity_eq8(vol_j, vx, vz, gwx, gwz)
