@@ -63,6 +63,11 @@ _COMMON = (
           "to the boundary pressure. Either way a run fails as diverged at the first fluid "
           "particle behind the piston or past a wall's first particle layer "
           "(docs/free-surface.md)", kind="choice", choices=("none", "kinematic")),
+    Param("shift_density", False, "", "after shifting, each fluid particle's density "
+          "follows the volume change its shift gives it (eq. (8) with the shifts in place "
+          "of v dt), so that shifting does not spread the particles unseen by their "
+          "density (docs/wavemaker-window.md); false: DualSPHysics's shifting, density "
+          "unchanged; the numba backends only", kind="bool"),
     Param("continuity_form", "scheme", "", "density rate of a particle that takes the "
           "corrected operators: 'scheme' is the scheme's own (eq. (16) in the corrected "
           "scheme), 'standard' takes eq. (8) there too and keeps the corrected momentum "
@@ -97,7 +102,7 @@ _COMMON = (
 #: before they existed keeps its hash and its cached runs; RunSpec.from_json fills them in.
 EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
                       "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none",
-                      "continuity_form": "scheme"}
+                      "continuity_form": "scheme", "shift_density": False}
 
 # Eq. (19)'s free-surface criteria (docs/free-surface.md has the measurements).
 # Readings: "det(B_i) <= 0.65" is det of the moment matrix A_i = B_i^-1 (det(B_i) itself

@@ -260,6 +260,8 @@ def test_wavemaker_is_accepted_and_standard_shifting_refused_as_by_the_reference
         be.check(make_spec("wavemaker", scheme))
     with pytest.raises(CapabilityError, match=r"does not shift particles near a free surface"):
         be.check(make_spec("wavemaker", "standard", overrides={"shifting": -2.0}))
+    with pytest.raises(CapabilityError, match=r"has no shift_density"):
+        be.check(make_spec("wavemaker", "corrected", overrides={"shift_density": True}))
 
 
 def test_unsupported_accepts_both_cases():

@@ -162,6 +162,31 @@ def test_continuity_form_standard_takes_eq8_and_keeps_the_corrected_momentum():
     np.testing.assert_array_equal(sims["mixed"].ev.az, sims["corrected"].ev.az)
 
 
+def _shift_density_change(dr_x, dr_z):
+    sim = _sim("corrected", nx=32)
+    sim.evaluate(sim.x, sim.z, sim.u, sim.w, sim.rho)
+    tab = sim.table
+    rho = sim.rho.copy()
+    sim.k.shift_density(tab.nbr, tab.dx, tab.dz, tab.count, tab.fk, sim.mass / rho,
+                        sim.include, sim.kind, dr_x(sim.x, sim.z), dr_z(sim.x, sim.z), rho)
+    return sim, rho - sim.rho
+
+
+def test_shift_density_follows_the_volume_change_of_the_shift():
+    # shifts dr = eps (sin kx, 0): the particles' volumes change by eps k cos(kx), and
+    # the density by -rho eps k cos(kx) times eq. (8)'s lattice multiplier (0.964)
+    eps, k = 1e-5, 2 * math.pi
+    sim, d = _shift_density_change(lambda x, z: eps * np.sin(k * x), lambda x, z: 0 * x)
+    expect = -sim.rho * eps * k * np.cos(k * sim.x)
+    big = np.abs(np.cos(k * sim.x)) > 0.3
+    ratio = d[big] / expect[big]
+    assert np.ptp(ratio) < 1e-8
+    assert 0.95 < ratio.mean() < 0.98
+    # a shift that moves every particle alike changes no volume and no density
+    sim, d = _shift_density_change(lambda x, z: 0 * x + 3e-5, lambda x, z: 0 * x - 2e-5)
+    assert np.abs(d).max() < 1e-12 * sim.pb.rho0
+
+
 def _acceleration_error(scheme, nx):
     sim = _sim(scheme, nx=nx)
     sim.evaluate(sim.x, sim.z, sim.u, sim.w, sim.rho)

@@ -10,6 +10,7 @@ import numpy as np
 from numba import prange
 
 from backends.sph import cpu as eq
+from backends.sph import ids
 
 from .compile import hot
 
@@ -62,6 +63,50 @@ def shift(dt, h, coef, u, w, cgx, cgz, moves, carry, dudx, dudz, dwdx, dwdz, x, 
             if carry:
                 u[i] += ddx * dudx[i] + ddz * dudz[i]
                 w[i] += ddx * dwdx[i] + ddz * dwdz[i]
+
+
+@hot
+def shift_displacements(dt, h, coef, u, w, cgx, cgz, moves, ddx, ddz):
+    """The shifts dr_i of :func:`shift` without applying them (0 for a particle that does
+    not move): what :func:`shift_density` needs before the particles move."""
+    for i in prange(ddx.size):
+        if moves[i]:
+            ddx[i], ddz[i] = eq.shift_displacement(coef, h, u[i], w[i], dt, cgx[i], cgz[i])
+        else:
+            ddx[i] = 0.0
+            ddz[i] = 0.0
+
+
+@hot
+def shift_density(nbr, dxs, dzs, count, fk, volume, include, kind, ddx, ddz, rho):
+    """The density change the shift's own volume change gives a fluid particle, eq. (8)
+    with the shifts in place of v dt: rho_i += rho_i sum_j V_j (dr_i - dr_j) . grad_i W_ij
+    over the included neighbours (rho_i falls where the shifts spread the particles and
+    rises where they pack them, as the continuity equation does for the motion)."""
+    for i in prange(count.size):
+        if kind[i] != ids.FLUID:
+            continue
+        s = 0.0
+        for k in range(count[i]):
+            j = nbr[i, k]
+            if include[j] == 0:
+                continue
+            s += volume[j] * ((ddx[i] - ddx[j]) * dxs[i, k]
+                              + (ddz[i] - ddz[j]) * dzs[i, k]) * fk[i, k]
+        rho[i] += rho[i] * s
+
+
+@hot
+def apply_shift(ddx, ddz, moves, carry, u, w, dudx, dudz, dwdx, dwdz, x, z):
+    """Move each particle by its shift (:func:`shift_displacements`); with ``carry`` its
+    velocity moves with it, as in :func:`shift`."""
+    for i in prange(x.size):
+        if moves[i]:
+            x[i] += ddx[i]
+            z[i] += ddz[i]
+            if carry:
+                u[i] += ddx[i] * dudx[i] + ddz[i] * dudz[i]
+                w[i] += ddx[i] * dwdx[i] + ddz[i] * dwdz[i]
 
 
 @hot(serial=True)

@@ -14,3 +14,12 @@ def refuse_standard_shifting(backend: str, spec) -> None:
             f"backend '{backend}' does not shift particles near a free surface with the "
             "standard scheme (it has no free-surface detection; the corrected scheme's "
             "eq. (19) provides one): set shifting=0 or use --scheme corrected")
+
+
+def refuse_shift_density(backend: str, spec) -> None:
+    """``shift_density`` (the density following the shift's volume change) is built in the
+    numba backends only."""
+    if spec.scheme_params.get("shift_density", False):
+        raise CapabilityError(
+            f"backend '{backend}' has no shift_density (the numba and numba_parallel "
+            "backends have it): leave shift_density=false or use --backend numba")
