@@ -380,6 +380,44 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_budget(args) -> int:
+    """The flume budgets of stored wavemaker runs (:mod:`harness.cases.flume_budget`)."""
+    from .cases.flume_budget import run_budget
+
+    window = tuple(args.window) if args.window else (1.0, 10.0)
+    if len(window) != 2:
+        raise HarnessError(f"--window needs two numbers X0,X1, got {args.window}")
+    for path in args.paths:
+        tree = storage.open_result(path, "run")
+        ds = tree.to_dataset()
+        if ds.attrs.get("case") != "wavemaker":
+            raise HarnessError(f"{path}: a flume budget is for wavemaker runs, this one is "
+                               f"{ds.attrs.get('case')!r}")
+        b = run_budget(ds, window=window, column=args.column)
+        if args.json:
+            print(json.dumps({"path": str(path), **{k: b[k].values.tolist() for k in b.data_vars},
+                              "snapshot_time": b["snapshot_time"].values.tolist()}))
+            continue
+        print(f"{path}: {ds.attrs.get('variant') or ds.attrs.get('scheme')}, dp "
+              f"{ds.attrs.get('dp')}, {ds.attrs.get('status')}; window "
+              f"{window[0]:g}-{window[1]:g} m; changes from t = 0 (mm, kg/(m s))")
+        print(f"{'t (s)':>7} {'expansion':>10} {'surface':>9} {'SPH level':>10} "
+              f"{'centre z':>9} {'centre x':>9} {'volume':>10} {'momentum x':>11}")
+        t = b["snapshot_time"].values
+        last = -math.inf
+        for s in range(t.size):
+            if t[s] < last + args.every - 1e-9 and s != t.size - 1:
+                continue
+            last = t[s]
+            d = {k: float(b[k].values[s] - (b[k].values[0] if k != "expansion" else 0.0))
+                 for k in b.data_vars}
+            print(f"{t[s]:7.2f} {1e3 * d['expansion']:10.1f} {1e3 * d['surface_level']:9.1f} "
+                  f"{1e3 * d['volume_level']:10.1f} {1e3 * d['centre_z']:9.1f} "
+                  f"{1e3 * d['centre_x']:9.1f} {d['volume'] / b['volume'].values[0]:10.2e} "
+                  f"{float(b['momentum_x'].values[s]):11.2f}")
+    return 0
+
+
 def cmd_crosscheck(args) -> int:
     return crosscheck.run_cli(args)
 
@@ -460,6 +498,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="nightly history (columns night, metric, value[, threshold, verdict])")
     rp.add_argument("--title", default=None, help="page title")
     rp.set_defaults(func=cmd_report)
+    bg = sub.add_parser("budget", help="volume, level, centre of mass and momentum of stored "
+                                       "wavemaker runs over their snapshots")
+    bg.add_argument("paths", nargs="+", type=Path, metavar="RUN",
+                    help="wavemaker run files (with the snapshot at t = 0)")
+    bg.add_argument("--window", type=comma_list(float), default=None, metavar="X0,X1",
+                    help="part of the flume the levels are taken over, m (1,10)")
+    bg.add_argument("--column", type=nonnegative_float, default=0.1, metavar="M",
+                    help="width of the columns whose top particles give the surface (0.1 m)")
+    bg.add_argument("--every", type=nonnegative_float, default=1.0, metavar="S",
+                    help="print a row every S seconds of snapshots (1; the last always)")
+    bg.add_argument("--json", action="store_true", help="one JSON object per file")
+    bg.set_defaults(func=cmd_budget)
     xc = sub.add_parser("crosscheck", help="run one spec N steps on several backends and "
                                            "compare the fields with the first")
     crosscheck.add_cli_arguments(xc)

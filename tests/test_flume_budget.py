@@ -64,3 +64,26 @@ def test_a_budget_needs_the_initial_snapshot_and_a_window_with_fluid():
         run_budget(_flume(), window=(20.0, 30.0))
     with pytest.raises(HarnessError, match="has none"):
         run_budget(_flume().drop_vars("rho"))
+
+
+def test_the_budget_command_reads_a_stored_run_and_refuses_another_case(tmp_path, capsys):
+    import json
+
+    from harness.cli import main
+
+    flume = ["--dp", "0.1", "--set", "flume_length=2", "--set", "probe_x=0.5", "--t-end", "0.05",
+             "--set", "window_start=0", "--set", "window_end=0.05"]
+    assert main(["run", "wavemaker", "--variant", "case4", *flume, "--out", str(tmp_path),
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    (run,) = tmp_path.glob("wavemaker_*.nc")
+    assert main(["budget", str(run), "--window", "0.2,1.8", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["snapshot_time"][0] == 0.0 and out["expansion"][0] == 0.0
+    assert abs(out["volume"][-1] / out["volume"][0] - 1) < 1e-3  # 0.05 s of a still start
+    assert main(["run", "taylor_green", "--nx", "8", "--t-end", "0.01", "--out",
+                 str(tmp_path), "--quiet"]) == 0
+    (tg,) = tmp_path.glob("taylor_green_*.nc")
+    capsys.readouterr()
+    assert main(["budget", str(tg)]) == 2
+    assert "for wavemaker runs" in capsys.readouterr().err
