@@ -71,9 +71,9 @@ _COMMON = (
     Param("continuity_form", "scheme", "", "density rate of a particle that takes the "
           "corrected operators: 'scheme' is the scheme's own (eq. (16) in the corrected "
           "scheme), 'standard' takes eq. (8) there too and keeps the corrected momentum "
-          "eq. (17); eq. (16) does not follow the particles' volumes, so the fluid "
-          "expands unseen by its density (docs/wavemaker-window.md); the standard scheme "
-          "takes eq. (8) either way", kind="choice", choices=("scheme", "standard")),
+          "eq. (17) (on the flume the particles spread apart unseen by their density "
+          "with either form: docs/wavemaker-window.md); the standard scheme takes eq. (8) "
+          "either way", kind="choice", choices=("scheme", "standard")),
     # -- how a backend executes the scheme (see EXECUTION_DEFAULTS)
     Param("max_steps", 0, "1", "stop after this many time steps, with a snapshot of the "
           "state reached (0: run to t_end)", kind="int", lo=0, hi=10**9),

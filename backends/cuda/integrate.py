@@ -5,7 +5,7 @@
   t + dt/2 (:func:`.walls.prescribe`: piston, density floor), then the periodic wrap;
 * :func:`corrector` -- v^{n+1}, r^{n+1}, rho^{n+1} = rho^n (2 - eps)/(2 + eps)
   (``integrator.corrector``), then Fickian shifting dr = A h |v| dt grad C with the
-  optional velocity carry v += (dr . grad) v (``integrator.shift``), then the
+  optional velocity carry v += (dr . grad) v (``integrator.apply_shift``), then the
   boundary state at t + dt, the damping zone (fluid only) and the wrap: the
   reference's order and equations (:mod:`backends.sph`), a pointwise update of
   particle i;

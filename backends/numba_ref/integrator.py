@@ -51,24 +51,11 @@ def max_acceleration(ax, az, moves):
 
 
 @hot
-def shift(dt, h, coef, u, w, cgx, cgz, moves, carry, dudx, dudz, dwdx, dwdz, x, z):
-    """Fickian particle shifting (Lind et al. 2012; DualSPHysics form):
-    dr_i = A h |v_i| dt grad C_i, A = ``coef`` (negative). With ``carry`` the
-    velocity is moved with the particle: v_i += (dr_i . grad) v_i."""
-    for i in prange(x.size):
-        if moves[i]:
-            ddx, ddz = eq.shift_displacement(coef, h, u[i], w[i], dt, cgx[i], cgz[i])
-            x[i] += ddx
-            z[i] += ddz
-            if carry:
-                u[i] += ddx * dudx[i] + ddz * dudz[i]
-                w[i] += ddx * dwdx[i] + ddz * dwdz[i]
-
-
-@hot
 def shift_displacements(dt, h, coef, u, w, cgx, cgz, moves, ddx, ddz):
-    """The shifts dr_i of :func:`shift` without applying them (0 for a particle that does
-    not move): what :func:`shift_density` needs before the particles move."""
+    """Fickian particle shifting (Lind et al. 2012; DualSPHysics form), the shifts
+    dr_i = A h |v_i| dt grad C_i, A = ``coef`` (negative), 0 for a particle that does not
+    move; :func:`apply_shift` moves the particles by them (after :func:`shift_density`,
+    where the density follows them)."""
     for i in prange(ddx.size):
         if moves[i]:
             ddx[i], ddz[i] = eq.shift_displacement(coef, h, u[i], w[i], dt, cgx[i], cgz[i])
@@ -99,7 +86,7 @@ def shift_density(nbr, dxs, dzs, count, fk, volume, include, kind, ddx, ddz, rho
 @hot
 def apply_shift(ddx, ddz, moves, carry, u, w, dudx, dudz, dwdx, dwdz, x, z):
     """Move each particle by its shift (:func:`shift_displacements`); with ``carry`` its
-    velocity moves with it, as in :func:`shift`."""
+    velocity moves with it: v_i += (dr_i . grad) v_i."""
     for i in prange(x.size):
         if moves[i]:
             x[i] += ddx[i]

@@ -92,7 +92,8 @@ class Evaluation:
         self.sgx, self.sgz = np.zeros(n, f), np.zeros(n, f)
         self.lap_norm = np.zeros((n, 3), f)
         self.gux, self.guz, self.gwx, self.gwz = (np.zeros(n, f) for _ in range(4))
-        self.shift_dx, self.shift_dz = np.zeros(n, f), np.zeros(n, f)
+        # float64 in either precision: the shifts are added to the float64 positions
+        self.shift_dx, self.shift_dz = np.zeros(n), np.zeros(n)
 
 
 class Simulation(TimeLoop):
@@ -320,12 +321,16 @@ class Simulation(TimeLoop):
                 gx_c, gz_c = ev.sgx, ev.sgz
             else:
                 gx_c, gz_c = ev.cgx, ev.cgz
+            self.k.shift_displacements(dt, self.h, self.sp["shifting"], u1, w1, gx_c, gz_c,
+                                       self.moves, ev.shift_dx, ev.shift_dz)
             if self.sp.get("shift_density", False):
-                self.shift_with_density(dt, u1, w1, rho1, gx_c, gz_c, x1, z1)
-            else:
-                self.k.shift(dt, self.h, self.sp["shifting"], u1, w1, gx_c, gz_c,
-                             self.moves, self.sp["shift_velocity"], ev.gux, ev.guz, ev.gwx,
-                             ev.gwz, x1, z1)
+                # the density follows the shift's volume change (last evaluation's table)
+                tab = self.table
+                self.k.shift_density(tab.nbr, tab.dx, tab.dz, tab.count, tab.fk,
+                                     self.mass / rho1, self.include, self.kind, ev.shift_dx,
+                                     ev.shift_dz, rho1)
+            self.k.apply_shift(ev.shift_dx, ev.shift_dz, self.moves, self.sp["shift_velocity"],
+                               u1, w1, ev.gux, ev.guz, ev.gwx, ev.gwz, x1, z1)
         if self.has_bound:
             self.boundary_state(x1, u1, rho1, t + dt)
             if self.sp.get("wall_guard", "none") == "kinematic":
@@ -341,18 +346,6 @@ class Simulation(TimeLoop):
         self.dt_min = min(self.dt_min, dt)
         self.dt_max = max(self.dt_max, dt)
         return dt
-
-    def shift_with_density(self, dt, u, w, rho, gx_c, gz_c, x, z) -> None:
-        """Shifting whose volume change the density follows (``shift_density``): the
-        shifts, then eq. (8)'s density change for them over the last evaluation's
-        neighbour table, then the move."""
-        ev, tab = self.ev, self.table
-        self.k.shift_displacements(dt, self.h, self.sp["shifting"], u, w, gx_c, gz_c,
-                                   self.moves, ev.shift_dx, ev.shift_dz)
-        self.k.shift_density(tab.nbr, tab.dx, tab.dz, tab.count, tab.fk, self.mass / rho,
-                             self.include, self.kind, ev.shift_dx, ev.shift_dz, rho)
-        self.k.apply_shift(ev.shift_dx, ev.shift_dz, self.moves, self.sp["shift_velocity"],
-                           u, w, ev.gux, ev.guz, ev.gwx, ev.gwz, x, z)
 
     def boundary_state(self, x, u, rho, t: float) -> None:
         """Prescribed piston position and velocity at time t; DBC density floor."""

@@ -35,8 +35,9 @@ from harness.problem import FLUID
 
 __all__ = ["snapshot_budget", "run_budget"]
 
-VARIABLES = ("volume", "volume_level", "surface_level", "expansion", "centre_x",
-             "centre_z", "momentum_x")
+#: the budgets, in order, with their units
+UNITS = {"volume": "m2", "volume_level": "m", "surface_level": "m", "expansion": "m",
+         "centre_x": "m", "centre_z": "m", "momentum_x": "kg m-1 s-1"}
 
 
 def snapshot_budget(x, z, u, rho, mass, dp: float, window: tuple[float, float],
@@ -84,16 +85,13 @@ def run_budget(ds: xr.Dataset, window: tuple[float, float] = (1.0, 10.0),
                                       for k in ("x", "z", "u", "rho")),
                                     mass, dp, window, column))
     out = xr.Dataset(coords={"snapshot_time": t})
-    for k in VARIABLES:
+    for k, unit in UNITS.items():
         if k == "expansion":
             gap = np.array([r["surface_level"] - r["volume_level"] for r in rows])
-            out[k] = ("snapshot_time", gap - gap[0])
+            values = gap - gap[0]
         else:
-            out[k] = ("snapshot_time", np.array([r[k] for r in rows]))
-    units = {"volume": "m2", "volume_level": "m", "surface_level": "m", "expansion": "m",
-             "centre_x": "m", "centre_z": "m", "momentum_x": "kg m-1 s-1"}
-    for k, unit in units.items():
-        out[k].attrs["units"] = unit
+            values = np.array([r[k] for r in rows])
+        out[k] = ("snapshot_time", values, {"units": unit})
     out.attrs.update(window_start=float(window[0]), window_end=float(window[1]),
                      column=float(column))
     return out
