@@ -77,11 +77,11 @@ class PistonMotion:
         return s0, s1, s2
 
     def _ramp(self, t: float) -> tuple[float, float, float]:
-        """F, F', F'' of the ramp (references.piston.ramp and its derivatives)."""
-        from references.piston import ramp, ramp_derivative, ramp_second_derivative
+        """F, F', F'' of the ramp (references.piston.ramp and its derivatives, at one
+        time: :func:`references.piston.ramp_state`)."""
+        from references.piston import ramp_state
 
-        return (float(ramp(t, self.ramp_time)), float(ramp_derivative(t, self.ramp_time)),
-                float(ramp_second_derivative(t, self.ramp_time)))
+        return ramp_state(t, self.ramp_time)
 
     def state(self, t: float) -> tuple[float, float, float]:
         """(X, X', X'') at time t: displacement, velocity and acceleration of the piston."""

@@ -17,6 +17,8 @@ X(t) = F(t) sum_n a_n sin(n (omega t + phi)); :func:`paddle_amplitudes` gives
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .dispersion import wavenumber
@@ -118,6 +120,24 @@ def ramp_second_derivative(t, ramp_time):
     s = _ramp_s(t, ramp_time)
     inside = (t >= 0.0) & (t < ramp_time)
     return np.where(inside, 12.0 * (1.0 - s) * (1.0 - 3.0 * s) / ramp_time**2, 0.0)
+
+
+def ramp_state(t: float, ramp_time: float) -> tuple[float, float, float]:
+    """(F, dF/dt, d2F/dt2) at one time t, in plain float arithmetic: the numbers of
+    :func:`ramp`, :func:`ramp_derivative` and :func:`ramp_second_derivative` to the last
+    bit (``tests/test_piston.py``), without their array machinery (a solver asks for the
+    piston's state several times a step)."""
+    t = float(t)
+    if not (math.isfinite(ramp_time) and ramp_time >= 0.0):
+        raise ValueError(f"ramp_time must be non-negative and finite, got {ramp_time!r}")
+    if ramp_time == 0:
+        return 1.0, 0.0, 0.0
+    s = min(max(t / ramp_time, 0.0), 1.0)
+    f0 = 1.0 - (1.0 - s) ** 3 * (1.0 + 3.0 * s)
+    f1 = 12.0 * s * (1.0 - s) ** 2 / ramp_time if 0.0 < t < ramp_time else 0.0
+    f2 = (12.0 * (1.0 - s) * (1.0 - 3.0 * s) / ramp_time**2 if 0.0 <= t < ramp_time
+          else 0.0)
+    return f0, f1, f2
 
 
 def _harmonics(t, height, period, depth, order, phase, g):

@@ -444,3 +444,24 @@ def test_paddle_after_ramp_equals_madsen_law():
     ramped = paddle_position(t_in, **args)
     assert np.all(np.abs(ramped) <= np.abs(law_in))
     np.testing.assert_allclose(ramped, ramp(t_in, RAMP) * law_in, rtol=1e-14, atol=1e-17)
+
+
+@pytest.mark.parametrize("ramp_time", [0.0, 0.3, RAMP, 3.7])
+def test_ramp_state_is_the_array_functions_at_one_time_to_the_last_bit(ramp_time):
+    """What the solvers call several times a step, against ramp and its derivatives
+    called on one time (the array path itself may differ by an ulp: numpy's vectorised
+    power), over the ramp, both ends, before and after it; and bad ramp times refused."""
+    from references.piston import ramp_second_derivative, ramp_state
+
+    rng = np.random.default_rng(7)
+    span = max(ramp_time, 1.0)
+    ts = np.concatenate([rng.uniform(-0.5 * span, 2.0 * span, 3000),
+                         [0.0, ramp_time, ramp_time * (1 - 1e-16), 1e-300, -1e-300]])
+    for t in ts:
+        want = (float(ramp(t, ramp_time)), float(ramp_derivative(t, ramp_time)),
+                float(ramp_second_derivative(t, ramp_time)))
+        assert ramp_state(t, ramp_time) == want, t
+    with pytest.raises(ValueError, match="ramp_time"):
+        ramp_state(1.0, -1.0)
+    with pytest.raises(ValueError, match="ramp_time"):
+        ramp_state(1.0, float("nan"))

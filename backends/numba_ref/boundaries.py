@@ -229,6 +229,28 @@ def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0,
                     j = nxt[j]
 
 
+@hot(serial=True)
+def state_health(x, z, u, w, rho, rho0, one, xmin, xmax, zmin, zmax, box_x, box_z):
+    """One pass over the state for the run's checks: (every x, z, u, w, rho finite,
+    max_i |rho_i / rho0 - 1|, the first particle outside the box on the axes that
+    ``box_x`` / ``box_z`` check or -1). ``rho0`` and ``one`` come in the density's
+    float type, so the ratio is the one numpy's ``abs(rho / rho0 - 1.0).max()`` gives."""
+    finite = True
+    ratio = 0.0
+    first = -1
+    for i in range(x.size):
+        if not (np.isfinite(x[i]) and np.isfinite(z[i]) and np.isfinite(u[i])
+                and np.isfinite(w[i]) and np.isfinite(rho[i])):
+            finite = False
+        d = abs(rho[i] / rho0 - one)
+        if d > ratio or d != d:
+            ratio = d
+        if first < 0 and ((box_x and (x[i] < xmin or x[i] > xmax))
+                          or (box_z and (z[i] < zmin or z[i] > zmax))):
+            first = i
+    return finite, ratio, first
+
+
 def outside(x, z, domain):
     """Index of the first particle outside the (non-periodic axes of the) domain, or -1."""
     bad = np.zeros(x.size, dtype=bool)

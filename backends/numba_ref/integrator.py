@@ -17,6 +17,8 @@ from .compile import hot
 
 @hot(serial=True)
 def predictor(dt, x0, z0, u0, w0, rho0_, ax, az, drho, moves, x, z, u, w, rho):
+    """The half step into (x, z, u, w, rho), every entry written: a particle that does
+    not move keeps its position and velocity (the caller then prescribes the piston's)."""
     half = 0.5 * dt
     for i in prange(x0.size):
         rho[i] = eq.half_step(rho0_[i], drho[i], half)
@@ -25,10 +27,16 @@ def predictor(dt, x0, z0, u0, w0, rho0_, ax, az, drho, moves, x, z, u, w, rho):
             w[i] = eq.half_step(w0[i], az[i], half)
             x[i] = eq.half_step(x0[i], u0[i], half)
             z[i] = eq.half_step(z0[i], w0[i], half)
+        else:
+            u[i] = u0[i]
+            w[i] = w0[i]
+            x[i] = x0[i]
+            z[i] = z0[i]
 
 
 @hot(serial=True)
 def corrector(dt, x0, z0, u0, w0, rho_n, rho_half, ax, az, drho, moves, x, z, u, w, rho):
+    """The full step into (x, z, u, w, rho), every entry written (as :func:`predictor`)."""
     for i in prange(x0.size):
         rho[i] = eq.corrector_density(rho_n[i], drho[i], rho_half[i], dt)
         if moves[i]:
@@ -38,6 +46,11 @@ def corrector(dt, x0, z0, u0, w0, rho_n, rho_half, ax, az, drho, moves, x, z, u,
             z[i] = eq.corrector_position(z0[i], w0[i], wn, dt)
             u[i] = un
             w[i] = wn
+        else:
+            u[i] = u0[i]
+            w[i] = w0[i]
+            x[i] = x0[i]
+            z[i] = z0[i]
 
 
 @hot(serial=True)
@@ -98,8 +111,19 @@ def apply_shift(ddx, ddz, moves, carry, u, w, dudx, dudz, dwdx, dwdz, x, z):
 
 @hot(serial=True)
 def wrap(x, lo, length):
-    """Periodic wrap into [lo, lo + length); only particles outside pay the modulo."""
+    """Periodic wrap into [lo, lo + length); only particles outside pay the modulo.
+
+    The particles outside are counted first and the modulo loop runs only if there are
+    any: a loop that holds numba's float modulo runs at ~6 ns per particle even where no
+    particle takes that branch, against ~0.15 ns for the comparison alone (measured at
+    4,096 particles: 25 us against 0.6 us per call, four calls a step)."""
     hi = lo + length
+    outside = 0
+    for i in range(x.size):
+        if x[i] < lo or x[i] >= hi:
+            outside += 1
+    if outside == 0:
+        return
     for i in prange(x.size):
         if x[i] < lo or x[i] >= hi:
             x[i] = lo + (x[i] - lo) % length

@@ -247,7 +247,10 @@ def compact_table(x, z, radius, lx, lz, px, pz, kernel, h, with_w, cand, ccount,
                     nbr[i, k] = j
                     dxs[i, k] = dx
                     dzs[i, k] = dz
-                    r = np.sqrt(dxs[i, k] ** 2 + dzs[i, k] ** 2)
+                    # r from the stored values, in the table's float type
+                    a = dxs[i, k]
+                    b = dzs[i, k]
+                    r = np.sqrt(a * a + b * b)
                     if with_w:
                         wk[i, k] = eq.kernel_w_with(kernel, r, h, c_w)
                     fk[i, k] = eq.kernel_f_with(kernel, r, h, c_f)
@@ -366,12 +369,12 @@ class VerletList:
         self.builds += 1
         self.valid = True
 
-    def due(self, x, z, grid: Grid) -> bool:
+    def due(self, x, z) -> bool:
         """Whether the candidates must be searched again before the next table."""
         if not self.valid:
             return True
-        moved = self.k.max_displacement(x, z, self.xref, self.zref, grid.lx, grid.lz,
-                                        grid.periodic_x, grid.periodic_z)
+        moved = self.k.max_displacement(x, z, self.xref, self.zref, self.lx, self.lz,
+                                        self.px, self.pz)
         return 2.0 * moved > self.skin
 
     def pairs(self) -> tuple:
@@ -383,18 +386,20 @@ class VerletList:
     def update(self, x, z, domain, table: bool = True) -> None:
         """The candidates for positions (x, z), searched again if due; with ``table``
         also the neighbour table and kernel values at these positions."""
-        reach = self.radius + self.skin
-        grid = make_grid(domain, reach, x, z)
-        self.lx, self.lz, self.px, self.pz = grid.lx, grid.lz, grid.periodic_x, grid.periodic_z
-        if self.due(x, z, grid):
-            self._search(x, z, grid)
+        # the periods of the minimum image (the grid's lengths on periodic axes, which are
+        # the domain's; unused on the others): the cell grid itself is made only for a
+        # search, not at every evaluation
+        self.px, self.pz = bool(domain.periodic_x), bool(domain.periodic_z)
+        self.lx = float(domain.lx) if self.px else 0.0
+        self.lz = float(domain.lz) if self.pz else 0.0
+        if self.due(x, z):
+            self._search(x, z, make_grid(domain, self.radius + self.skin, x, z))
         if not table:
             return
         while True:
             worst = self.k.compact_table(
-                x, z, self.radius, grid.lx, grid.lz, grid.periodic_x, grid.periodic_z,
-                self.kernel, self.h, self.with_w, self.cand, self.ccount,
-                self.nbr, self.dx, self.dz, self.wk, self.fk, self.count)
+                x, z, self.radius, self.lx, self.lz, self.px, self.pz, self.kernel, self.h,
+                self.with_w, self.cand, self.ccount, self.nbr, self.dx, self.dz, self.wk, self.fk, self.count)
             if worst <= self.stride:
                 break
             self._alloc_table(int(worst) + self.margin)

@@ -208,7 +208,9 @@ class Simulation(TimeLoop):
         """x of the piston's back face at time t (its last particle layer - dp/2)."""
         if self.piston is None:
             return 0.0
-        return float(self.piston_x0.min()) + self.piston.position(t) - 0.5 * self.pb.dp
+        if "_piston_x0_min" not in self.__dict__:  # a re-sort permutes, never changes it
+            self._piston_x0_min = float(self.piston_x0.min())
+        return self._piston_x0_min + self.piston.position(t) - 0.5 * self.pb.dp
 
     def evaluate(self, x, z, u, w, rho, t: float | None = None) -> float:
         """One force evaluation at state (x, z, u, w, rho) and time t (default self.t)."""
@@ -301,7 +303,7 @@ class Simulation(TimeLoop):
         dt = min(dt, dt_limit)
         t0 = time.perf_counter()
         xn, zn, un, wn, rhon = self.x, self.z, self.u, self.w, self.rho
-        xh, zh, uh, wh, rhoh = xn.copy(), zn.copy(), un.copy(), wn.copy(), rhon.copy()
+        xh, zh, uh, wh, rhoh = self.stage_buffers("half")
         self.k.predictor(dt, xn, zn, un, wn, rhon, ev.ax, ev.az, ev.drho, self.moves,
                          xh, zh, uh, wh, rhoh)
         if self.has_bound:
@@ -310,7 +312,7 @@ class Simulation(TimeLoop):
         self.times.integration += time.perf_counter() - t0
         self.evaluate(xh, zh, uh, wh, rhoh, t + 0.5 * dt)
         t0 = time.perf_counter()
-        x1, z1, u1, w1, rho1 = xn.copy(), zn.copy(), un.copy(), wn.copy(), rhon.copy()
+        x1, z1, u1, w1, rho1 = self.stage_buffers("next")
         self.k.corrector(dt, xn, zn, un, wn, rhon, rhoh, ev.ax, ev.az, ev.drho, self.moves,
                          x1, z1, u1, w1, rho1)
         if self.sp["shifting"] != 0.0:
@@ -340,12 +342,29 @@ class Simulation(TimeLoop):
             self.k.damp(dt, x1, u1, w1, self.kind, damping.x0, damping.x1, damping.lam)
         self.wrap(x1, z1)
         self.x, self.z, self.u, self.w, self.rho = x1, z1, u1, w1, rho1
+        self._stage["next"] = (xn, zn, un, wn, rhon)  # the next step writes into these
         self.times.integration += time.perf_counter() - t0
         self.t = t + dt
         self.steps += 1
         self.dt_min = min(self.dt_min, dt)
         self.dt_max = max(self.dt_max, dt)
         return dt
+
+    def stage_buffers(self, name: str) -> tuple[np.ndarray, ...]:
+        """(x, z, u, w, rho) arrays a step writes its half step (``half``) or its new state
+        (``next``) into, every entry (:func:`.integrator.predictor`, ``corrector``):
+        allocated once, not copied from the state at every step; ``next`` then swaps
+        with the state the step started from. Made afresh whenever a field's shape or
+        type no longer matches (a resume, a re-sort keep them; neither depends on their
+        old contents)."""
+        stage = self.__dict__.setdefault("_stage", {})
+        bufs = stage.get(name)
+        state = (self.x, self.z, self.u, self.w, self.rho)
+        if bufs is None or any(b.shape != a.shape or b.dtype != a.dtype or b is a
+                               for b, a in zip(bufs, state)):
+            bufs = tuple(np.empty_like(a) for a in state)
+            stage[name] = bufs
+        return bufs
 
     def boundary_state(self, x, u, rho, t: float) -> None:
         """Prescribed piston position and velocity at time t; DBC density floor."""
@@ -364,20 +383,21 @@ class Simulation(TimeLoop):
             self.k.wrap(z, d.zmin, d.lz)
 
     def check(self, t: float) -> None:
-        if not (np.isfinite(self.x).all() and np.isfinite(self.z).all()
-                and np.isfinite(self.u).all() and np.isfinite(self.w).all()
-                and np.isfinite(self.rho).all()):
+        d = self.pb.domain
+        one = self.rho.dtype.type
+        finite, ratio, i = self.k.state_health(
+            self.x, self.z, self.u, self.w, self.rho, one(self.pb.rho0), one(1.0), d.xmin,
+            d.xmax, d.zmin, d.zmax, self.has_bound and not d.periodic_x,
+            self.has_bound and not d.periodic_z)
+        if not finite:
             raise Diverged(t, "non-finite position, velocity or density")
         if self.has_bound:
-            i = boundaries.outside(self.x, self.z, self.pb.domain)
             if i >= 0:
-                d = self.pb.domain
                 raise Diverged(t, f"{KIND_NAMES[int(self.kind[i])]} particle "
                                   f"{int(self.index[i])} left the "
                                   f"domain at (x, z) = ({self.x[i]:.4g}, {self.z[i]:.4g}); box "
                                   f"[{d.xmin:.4g}, {d.xmax:.4g}] x [{d.zmin:.4g}, {d.zmax:.4g}]")
             self.check_walls(t)
-        ratio = float(np.max(np.abs(self.rho / self.pb.rho0 - 1.0)))
         if ratio > self.sp["max_density_ratio"]:
             raise Diverged(t, f"density deviates by {ratio:.3g} of rho0 "
                               f"(limit max_density_ratio={self.sp['max_density_ratio']:g})")
@@ -422,6 +442,9 @@ class Simulation(TimeLoop):
         """``wall_guard = kinematic``: fluid behind a wall's face goes back onto it, without
         its velocity into the wall (:func:`boundaries.wall_guard`), at the end of a step."""
         c = self.bin_walls(x, z)
+        # the check after the step reads the same boundary positions (the guard moves
+        # fluid only): it uses this binning instead of making its own
+        self._walls_binned = True
         self.k.wall_guard(x, z, u, w, self.kind, self.wall_outer, self.wall_nx, self.wall_nz,
                           0.5 * self.pb.dp, c["x0"], c["z0"], c["cell"], c["ncx"], c["ncz"],
                           c["head"], self.wall_next, self.wall_flag)
@@ -430,7 +453,8 @@ class Simulation(TimeLoop):
     def check_walls(self, t: float) -> None:
         """Diverged at the first fluid particle behind the piston or more than half a
         spacing inside a wall (:func:`boundaries.inside_walls`)."""
-        c = self.bin_walls(self.x, self.z)
+        c = self.wall_cells() if self.__dict__.pop("_walls_binned", False) else \
+            self.bin_walls(self.x, self.z)
         back = self.piston_back(t) if self.piston is not None else -math.inf
         self.k.inside_walls(self.x, self.z, self.kind, self.wall_outer, self.wall_nx,
                             self.wall_nz, 0.5 * self.pb.dp, back, c["top"], c["x0"], c["z0"],
