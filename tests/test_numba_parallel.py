@@ -27,8 +27,8 @@ def test_registered_with_float32_and_available():
 
 def test_both_flavours_come_from_the_same_python_source():
     ref, par = flavours.reference_kernels(), flavours.parallel_kernels()
-    names = {n for n in vars(ref) if n != "flavour"}
-    assert names == {n for n in vars(par) if n != "flavour"}
+    names = {n for n in vars(ref) if n != "flavour" and not n.startswith("_")}
+    assert names == {n for n in vars(par) if n != "flavour" and not n.startswith("_")}
     assert {"build_table", "interact", "renormalisation", "predictor"} <= names
     assert {"predictor", "corrector", "max_acceleration"} <= flavours._SERIAL
     assert not {"build_table", "interact", "renormalisation"} & flavours._SERIAL

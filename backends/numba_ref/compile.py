@@ -91,15 +91,62 @@ def hot(f: types.FunctionType | None = None, *, serial: bool = False):
     return cached()(f)
 
 
+#: hot function name -> its specialiser: ``factory(body, flags)`` returns a Python function
+#: with the hot function's own arguments that calls ``body`` (the hot function's source
+#: compiled ``inline="always"``) with the arguments that ``flags`` fixes replaced by them
+_SPECIALISERS: dict[str, Callable] = {}
+
+
+def specialiser(name: str):
+    """Register the factory of :meth:`Kernels.specialised` for hot function ``name``.
+
+    A hot loop is written once, generic over its switches (which scheme, which kernel,
+    which diffusion term, periodic or not); they are run-time arguments, so the compiled
+    loop holds every branch and tests them at every pair. The factory's wrapper passes
+    them as constants of its closure instead, which numba compiles as compile-time
+    constants: the same source, the unused branches gone. Measured on the flume at
+    dp 0.04 (in one process, calls alternating): the corrected interaction 25 % and the
+    table 22 % faster, the numbers bit-identical (``docs/performance.md``)."""
+    def register(factory: Callable) -> Callable:
+        if name not in _SOURCES:
+            raise ValueError(f"no hot function {name!r} to specialise")
+        _SPECIALISERS[name] = factory
+        return factory
+    return register
+
+
+@functools.lru_cache(maxsize=None)
+def _inline_body(name: str):
+    return njit(inline="always")(_SOURCES[name])
+
+
 class Kernels:
     """The compiled hot functions of one flavour, as attributes (``k.interact(...)``)."""
 
-    def __init__(self, flavour: str, functions: dict[str, Callable]):
+    def __init__(self, flavour: str, functions: dict[str, Callable], options=None):
         self.flavour = flavour
         self.__dict__.update(functions)
+        self._options = dict(options or {})
+        self._specialised = {}
 
     def __repr__(self) -> str:
-        return f"<Kernels {self.flavour}: {len(self.__dict__) - 1} functions>"
+        return f"<Kernels {self.flavour}: {len(self.__dict__) - 3} functions>"
+
+    def specialised(self, name: str, flags: tuple) -> Callable:
+        """Hot function ``name`` of this flavour with the switches ``flags`` compiled in
+        (:func:`specialiser`): called with the same arguments as ``getattr(self, name)``,
+        the ones ``flags`` fixes ignored, and giving the same numbers. Compiled once per
+        flavour and flags, and cached on disk like every hot function."""
+        key = (name, tuple(flags))
+        if key not in self._specialised:
+            fn = _SPECIALISERS[name](_inline_body(name), tuple(flags))
+            tag = "_".join(str(int(f)) for f in flags)
+            fn.__qualname__ = f"{_SOURCES[name].__qualname__}__{self.flavour}__{tag}"
+            fn.__module__ = _SOURCES[name].__module__
+            fn.__doc__ = _SOURCES[name].__doc__
+            parallel = self._options.get("parallel", False) and name not in _SERIAL
+            self._specialised[key] = cached(**({"parallel": True} if parallel else {}))(fn)
+        return self._specialised[key]
 
 
 def _register_all() -> None:
@@ -140,4 +187,4 @@ def parallel_kernels() -> Kernels:
     _register_all()
     return Kernels("parallel", {
         name: cached(parallel=name not in _SERIAL)(_parallel_copy(f))
-        for name, f in _SOURCES.items()})
+        for name, f in _SOURCES.items()}, options={"parallel": True})

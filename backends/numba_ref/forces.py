@@ -17,7 +17,7 @@ from numba import njit, prange
 from backends.sph import cpu as eq
 from backends.sph import equations, ids
 
-from .compile import hot
+from .compile import hot, specialiser
 from .neighbours import minimum_image
 
 #: the scalars of the interaction pass: ``prm`` of :mod:`backends.sph.pairs`
@@ -46,7 +46,9 @@ def _pair(i, k, stored, pairs, table, x, z, r2max, c_f):
     cand, _, _, lx, lz, px, pz, kernel, h = pairs
     nbr, dxs, dzs, _, fk = table
     if stored:
-        return nbr[i, k], dxs[i, k], dzs[i, k], fk[i, k], True
+        # in float64 whatever the table's type: the pair's arithmetic is double in
+        # either precision (and in the specialised loop, where the other branch is gone)
+        return nbr[i, k], float(dxs[i, k]), float(dzs[i, k]), float(fk[i, k]), True
     j = cand[i, k]
     dx = minimum_image(x[i] - x[j], px, lx)
     dz = minimum_image(z[i] - z[j], pz, lz)
@@ -101,3 +103,27 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
                                      grad_i)
         ax[i], az[i], drho[i], mu_i[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
     return np.max(mu_i) if n > 0 else 0.0
+
+
+def interact_flags(stored: bool, corrected: bool, kernel: int, prm: ForceParams) -> tuple:
+    """The switches of :func:`interact` that :meth:`.compile.Kernels.specialised` compiles
+    in: (stored, corrected, kernel, artificial, laminar, diffusion, continuity)."""
+    return (bool(stored), bool(corrected), int(kernel), bool(prm.artificial),
+            int(prm.laminar), int(prm.diffusion), int(prm.continuity))
+
+
+@specialiser("interact")
+def _interact_fixed(body, flags):
+    """:func:`interact` with :func:`interact_flags` fixed (the arguments they replace are
+    ignored: ``stored``, ``corrected``, the kernel in ``pairs``, four fields of ``prm``)."""
+    s_c, c_c, k_c, art_c, lam_c, dif_c, con_c = flags
+
+    def interact_fixed(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                       corr, bmat, prm, lap, ax, az, drho, mu_i):
+        cand, ccount, radius, lx, lz, px, pz, _, h = pairs
+        fixed = (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8],
+                 prm[9], art_c, lam_c, dif_c, prm[13], prm[14], prm[15], prm[16], prm[17],
+                 con_c)
+        return body((cand, ccount, radius, lx, lz, px, pz, k_c, h), table, s_c, x, z, fields,
+                    kind, moves, include, c_c, corr, bmat, fixed, lap, ax, az, drho, mu_i)
+    return interact_fixed

@@ -19,7 +19,7 @@ from numba import njit, prange
 
 from backends.sph import cpu as eq
 
-from .compile import hot
+from .compile import hot, specialiser
 
 
 @dataclass(frozen=True)
@@ -259,6 +259,18 @@ def compact_table(x, z, radius, lx, lz, px, pz, kernel, h, with_w, cand, ccount,
     return np.max(counts) if n > 0 else 0
 
 
+@specialiser("compact_table")
+def _compact_table_fixed(body, flags):
+    """:func:`compact_table` with (periodic x, periodic z, kernel, with_w) fixed."""
+    px_c, pz_c, kernel_c, with_w_c = flags
+
+    def compact_table_fixed(x, z, radius, lx, lz, px, pz, kernel, h, with_w, cand, ccount,
+                            nbr, dxs, dzs, wk, fk, counts):
+        return body(x, z, radius, lx, lz, px_c, pz_c, kernel_c, h, with_w_c, cand, ccount,
+                    nbr, dxs, dzs, wk, fk, counts)
+    return compact_table_fixed
+
+
 @hot(serial=True)
 def max_displacement(x, z, xref, zref, lx, lz, px, pz):
     """max_i |r_i - r_i(reference)| (minimum image on periodic axes)."""
@@ -396,8 +408,10 @@ class VerletList:
             self._search(x, z, make_grid(domain, self.radius + self.skin, x, z))
         if not table:
             return
+        compact = self.k.specialised("compact_table",
+                                     (self.px, self.pz, self.kernel, self.with_w))
         while True:
-            worst = self.k.compact_table(
+            worst = compact(
                 x, z, self.radius, self.lx, self.lz, self.px, self.pz, self.kernel, self.h,
                 self.with_w, self.cand, self.ccount, self.nbr, self.dx, self.dz, self.wk, self.fk, self.count)
             if worst <= self.stride:

@@ -140,6 +140,9 @@ class Simulation(TimeLoop):
             n, self.radius, self.skin, self.k, self.kernel, self.h,
             with_w=self.corrected or sp["shifting"] != 0.0,
             stride=int(4.0 * (self.radius / problem.dp) ** 2) + 8, dtype=dtype)
+        #: the interaction pass with this run's switches compiled in (.forces.interact_flags)
+        self.interact = self.k.specialised("interact", forces.interact_flags(
+            self.needs_table, self.corrected, self.kernel, self.force_params))
         self.ev = Evaluation(n, dtype)
         self.corr = np.zeros(n, np.uint8)
         self.self_w = equations.kernel_w(self.kernel, 0.0, self.h)
@@ -266,7 +269,7 @@ class Simulation(TimeLoop):
                                  self.normal_z, pb.gravity[0], pb.gravity[1], a_piston, self.h,
                                  pb.rho0, self.sp["min_det"], WALL_DEN_MIN, ev.p,
                                  self.wall_mode)
-        mu_max = self.k.interact(
+        mu_max = self.interact(
             tab.pairs(), (tab.nbr, tab.dx, tab.dz, tab.count, tab.fk), self.needs_table,
             x, z, (self.mass, volume, rho, u, w, ev.p),
             self.kind, self.moves, self.include, self.corrected, self.corr, ev.bmat,

@@ -1,0 +1,74 @@
+"""The hot loops with their switches compiled in (``Kernels.specialised``) give the generic
+loops' numbers to the last bit, in both flavours, and come from the same source."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from backends.numba_ref import compile as flavours
+from backends.numba_ref import forces
+from backends.numba_ref.solver import Simulation
+from harness.cases import get_case
+from harness.sweep import spec_sweep
+
+
+def _flume(variant, kernels=None):
+    (spec,) = spec_sweep("wavemaker", None, variant, dp=0.08, t_end=0.05)
+    sim = Simulation(get_case("wavemaker").build(spec), kernels=kernels)
+    for _ in range(8):  # a state with motion, free surface and piston in it
+        sim.step(1.0)
+    return sim
+
+
+def _interact_args(sim):
+    ev, tab = sim.ev, sim.table
+    vol = sim.mass / sim.rho
+    return (tab.pairs(), (tab.nbr, tab.dx, tab.dz, tab.count, tab.fk), sim.needs_table,
+            sim.x, sim.z, (sim.mass, vol, sim.rho, sim.u, sim.w, ev.p), sim.kind,
+            sim.moves, sim.include, sim.corrected, sim.corr, ev.bmat, sim.force_params,
+            (ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz), ev.ax, ev.az, ev.drho, ev.mu)
+
+
+@pytest.mark.parametrize("variant", ["case4", "SS"])
+@pytest.mark.parametrize("parallel", [False, True])
+def test_specialised_interaction_and_table_are_the_generic_ones_to_the_last_bit(variant,
+                                                                                parallel):
+    k = flavours.parallel_kernels() if parallel else flavours.reference_kernels()
+    sim = _flume(variant, k)
+    args = _interact_args(sim)
+    outs = []
+    for f in (k.interact, k.specialised("interact", forces.interact_flags(
+            sim.needs_table, sim.corrected, sim.kernel, sim.force_params))):
+        mu = f(*args)
+        outs.append([mu] + [a.copy() for a in args[-4:]])
+    for a, b in zip(*outs):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(outs[0][1]).max() > 0  # a real evaluation, not zeros
+    tab = sim.table
+    targs = (sim.x, sim.z, tab.radius, tab.lx, tab.lz, tab.px, tab.pz, tab.kernel, tab.h,
+             tab.with_w, tab.cand, tab.ccount, tab.nbr, tab.dx, tab.dz, tab.wk, tab.fk,
+             tab.count)
+    outs = []
+    for f in (k.compact_table,
+              k.specialised("compact_table", (tab.px, tab.pz, tab.kernel, tab.with_w))):
+        worst = f(*targs)
+        outs.append([worst] + [a.copy() for a in targs[12:]])
+    for a, b in zip(*outs):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_specialised_loops_are_compiled_once_per_flavour_and_flags_from_one_source():
+    ref, par = flavours.reference_kernels(), flavours.parallel_kernels()
+    flags = (True, True, 0, True, 0, 2, 0)
+    a, b = ref.specialised("interact", flags), par.specialised("interact", flags)
+    assert ref.specialised("interact", flags) is a  # made once
+    assert a is not b and not a.targetoptions.get("parallel") and b.targetoptions["parallel"]
+    # distinct qualified names keep the on-disk caches of flavours and flags apart
+    names = {a.py_func.__qualname__, b.py_func.__qualname__,
+             ref.specialised("interact", (False,) + flags[1:]).py_func.__qualname__}
+    assert len(names) == 3
+    with pytest.raises(KeyError):
+        ref.specialised("predictor", (1,))
+    with pytest.raises(ValueError, match="no hot function"):
+        flavours.specialiser("not_a_hot_function")(lambda body, flags: None)
