@@ -131,7 +131,8 @@ def dt_bound(spec: RunSpec, problem) -> float:
 def _spec(case: str, scheme: str, key: str, size, steps: int, params: Mapping[str, Any],
           seed: int) -> RunSpec:
     """The timed spec: ``max_steps`` = steps and t_end = T_END_STEPS x steps x dt_bound."""
-    over = {**params, "max_steps": steps}
+    # the loops a long run uses: specialised (a timed run is too short for "auto")
+    over = {"specialise": "on", **params, "max_steps": steps}
     probe = make_spec(case, scheme, t_end=1.0, output_times=[0.0], probe_interval=1.0,
                       overrides=over, seed=seed, **{key: size})
     t_end = T_END_STEPS * steps * dt_bound(probe, get_case(case).build(probe))

@@ -92,6 +92,11 @@ _COMMON = (
           "a particle has moved half of it (0: at every force evaluation); the neighbour "
           "table is exact either way and results do not depend on it at all",
           lo=0.0, hi=2.0),
+    Param("specialise", "auto", "", "the CPU backends compile their interaction and "
+          "neighbour-table loops with this run's switches fixed (faster, the same numbers "
+          "in float64; a first run compiles them, ~5 s each, cached after): on, off, or "
+          "auto (on when particles x the steps CFL h / c0 allows reach 2e7); perf runs on",
+          kind="choice", choices=("auto", "on", "off")),
     Param("max_memory_gib", 0.0, "GiB", "a spec whose particles would need more memory "
           "than this (estimated from dp before they are built) is refused; 0 takes 80 % "
           "of this machine's memory", lo=0.0, hi=1e9),
@@ -102,7 +107,8 @@ _COMMON = (
 #: before they existed keeps its hash and its cached runs; RunSpec.from_json fills them in.
 EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
                       "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none",
-                      "continuity_form": "scheme", "shift_density": False}
+                      "continuity_form": "scheme", "shift_density": False,
+                      "specialise": "auto"}
 
 # Eq. (19)'s free-surface criteria (docs/free-surface.md has the measurements).
 # Readings: "det(B_i) <= 0.65" is det of the moment matrix A_i = B_i^-1 (det(B_i) itself

@@ -72,3 +72,37 @@ def test_specialised_loops_are_compiled_once_per_flavour_and_flags_from_one_sour
         ref.specialised("predictor", (1,))
     with pytest.raises(ValueError, match="no hot function"):
         flavours.specialiser("not_a_hot_function")(lambda body, flags: None)
+
+
+def test_auto_specialises_long_runs_only_and_on_off_are_obeyed():
+    from backends.numba_ref.solver import SPECIALISE_WORK, specialise_loops
+
+    def problem(**kw):
+        (spec,) = spec_sweep("wavemaker", None, "case4", dp=0.08, **kw)
+        return get_case("wavemaker").build(spec)
+
+    long_run, short_run = problem(t_end=15.0), problem(t_end=0.5)
+    assert specialise_loops(long_run, "auto") and not specialise_loops(short_run, "auto")
+    assert specialise_loops(short_run, "on") and not specialise_loops(long_run, "off")
+    # max_steps caps the steps counted
+    (spec,) = spec_sweep("wavemaker", None, "case4", dp=0.08, t_end=15.0,
+                         params={"max_steps": 10})
+    assert not specialise_loops(get_case("wavemaker").build(spec), "auto")
+    sp = long_run.spec.scheme_params
+    steps = long_run.spec.t_end / (sp["cfl"] * long_run.h / long_run.c0)
+    assert long_run.n * steps >= SPECIALISE_WORK > short_run.n * steps / 30.0
+    with pytest.raises(ValueError, match="auto, on or off"):
+        specialise_loops(short_run, "always")
+
+
+def test_a_run_with_the_specialised_loops_is_the_generic_run_to_the_last_bit():
+    import harness
+
+    runs = {}
+    for mode in ("off", "on"):
+        tree = harness.run("taylor_green", "standard", nx=16, t_end=0.05,
+                           params={"specialise": mode})
+        runs[mode] = tree
+        assert tree.attrs["specialised_loops"] == (mode == "on")
+    for v in ("x", "z", "u", "w", "rho", "p"):
+        np.testing.assert_array_equal(runs["off"][v].values, runs["on"][v].values)

@@ -329,12 +329,15 @@ class VerletList:
     """
 
     def __init__(self, n: int, radius: float, skin: float, kernels, kernel: int, h: float,
-                 with_w: bool, stride: int, dtype=np.float64, margin: int = 3):
+                 with_w: bool, stride: int, dtype=np.float64, margin: int = 3,
+                 specialise: bool = False):
         if skin < 0:
             raise ValueError(f"neighbour skin {skin:g} must be >= 0")
         self.n, self.radius, self.skin = n, float(radius), float(skin)
         self.k, self.kernel, self.h, self.with_w = kernels, kernel, float(h), bool(with_w)
         self.dtype, self.margin = dtype, int(margin)
+        #: the table's loop with its switches compiled in (compile.Kernels.specialised)
+        self.specialise = bool(specialise)
         self.builds = 0
         self.evaluations = 0
         self.valid = False
@@ -408,8 +411,9 @@ class VerletList:
             self._search(x, z, make_grid(domain, self.radius + self.skin, x, z))
         if not table:
             return
-        compact = self.k.specialised("compact_table",
-                                     (self.px, self.pz, self.kernel, self.with_w))
+        compact = (self.k.specialised("compact_table",
+                                      (self.px, self.pz, self.kernel, self.with_w))
+                   if self.specialise else self.k.compact_table)
         while True:
             worst = compact(
                 x, z, self.radius, self.lx, self.lz, self.px, self.pz, self.kernel, self.h,

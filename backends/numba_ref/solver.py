@@ -96,6 +96,29 @@ class Evaluation:
         self.shift_dx, self.shift_dz = np.zeros(n), np.zeros(n)
 
 
+#: ``specialise = auto`` compiles the specialised loops for a run of at least this many
+#: particle-steps (about 25 s of the reference's time; a loop compiles in ~5 s the first
+#: time, then comes from numba's cache): short runs and tests keep the generic loops
+SPECIALISE_WORK = 2e7
+
+
+def specialise_loops(problem: Problem, mode: str) -> bool:
+    """Whether a run uses the specialised interaction and table loops: ``on``, ``off``,
+    or ``auto``: when particles x steps reach :data:`SPECIALISE_WORK`, the steps being
+    t_end / (CFL h / c0) (the acoustic limit bounds every step from above) or
+    ``max_steps`` if fewer."""
+    if mode not in ("auto", "on", "off"):
+        raise ValueError(f"specialise must be auto, on or off, not {mode!r}")
+    if mode != "auto":
+        return mode == "on"
+    sp = problem.spec.scheme_params
+    dt = float(sp.get("dt_fixed", 0.0) or 0.0) or float(sp["cfl"]) * problem.h / problem.c0
+    steps = problem.spec.t_end / dt
+    if int(sp.get("max_steps", 0) or 0) > 0:
+        steps = min(steps, float(sp["max_steps"]))
+    return problem.n * steps >= SPECIALISE_WORK
+
+
 class Simulation(TimeLoop):
     """State and settings of one run and its step; :meth:`run` (the loop of
     :class:`backends.driver.TimeLoop`) returns the snapshot Dataset.
@@ -139,10 +162,14 @@ class Simulation(TimeLoop):
         self.table = VerletList(
             n, self.radius, self.skin, self.k, self.kernel, self.h,
             with_w=self.corrected or sp["shifting"] != 0.0,
-            stride=int(4.0 * (self.radius / problem.dp) ** 2) + 8, dtype=dtype)
-        #: the interaction pass with this run's switches compiled in (.forces.interact_flags)
-        self.interact = self.k.specialised("interact", forces.interact_flags(
+            stride=int(4.0 * (self.radius / problem.dp) ** 2) + 8, dtype=dtype,
+            specialise=specialise_loops(problem, sp.get("specialise", "auto")))
+        #: whether the interaction and the table run with this run's switches compiled in
+        #: (``specialise``; :meth:`.compile.Kernels.specialised`)
+        self.specialise = specialise_loops(problem, sp.get("specialise", "auto"))
+        self.interact = (self.k.specialised("interact", forces.interact_flags(
             self.needs_table, self.corrected, self.kernel, self.force_params))
+            if self.specialise else self.k.interact)
         self.ev = Evaluation(n, dtype)
         self.corr = np.zeros(n, np.uint8)
         self.self_w = equations.kernel_w(self.kernel, 0.0, self.h)
@@ -191,7 +218,8 @@ class Simulation(TimeLoop):
     def extra_attrs(self) -> dict:
         """The neighbour list's skin (m) and how often it was searched; with a wall guard,
         how many corrections it made."""
-        out = {"neighbour_skin": self.skin, "neighbour_searches": self.table.builds}
+        out = {"neighbour_skin": self.skin, "neighbour_searches": self.table.builds,
+               "specialised_loops": int(self.specialise)}
         if self.sp.get("wall_guard", "none") != "none":
             out["wall_guard_corrections"] = int(self.wall_guard_corrections)
         return out
