@@ -29,7 +29,8 @@ PROBLEMS = {
 
 def _simulation(backend: str, case: str, scheme: str, dtype=np.float64):
     res, over = PROBLEMS[case]
-    spec = make_spec(case, scheme, t_end=100.0, overrides=over, **res)
+    spec = make_spec(case, scheme, t_end=100.0, overrides={"specialise": "on", **over},
+                     **res)
     pb = get_case(case).build(spec)
     sim = Simulation(pb) if backend == "numba" else SortedSimulation(pb, dtype=dtype)
     sim.step(100.0)  # compile (or load the cache) outside the timed region

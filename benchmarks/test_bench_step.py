@@ -19,7 +19,8 @@ pytestmark = pytest.mark.benchmark
 
 
 def _simulation(scheme: str, nx: int) -> Simulation:
-    spec = make_spec("taylor_green", scheme, nx=nx, t_end=1.0)
+    # the loops a long run uses (a 1 s spec is below specialise=auto's threshold)
+    spec = make_spec("taylor_green", scheme, nx=nx, t_end=1.0, overrides={"specialise": "on"})
     sim = Simulation(get_case("taylor_green").build(spec))
     sim.step(1.0)  # compile (or load the cache) outside the timed region
     return sim
