@@ -48,7 +48,7 @@ steps (``max_steps``, the ordinary variable time step) and measures
 
 Steps and end time. Every backend is given ``max_steps`` = ``--steps`` and an end
 time ``t_end`` = :data:`T_END_STEPS` x steps x ``dt_bound``, ``dt_bound`` = CFL h / c0
-(or ``dt_fixed``), an upper bound of the time step of every scheme here, so the run
+(or ``dt_fixed``; :meth:`harness.problem.Problem.dt_bound`), an upper bound of the time step of every scheme here, so the run
 ends by its step count, not by its end time; a backend that did not honour
 ``max_steps`` would still end within that short simulated time, and its throughput
 is from the steps it reports. The ``dualsphysics`` backend passes ``max_steps`` to the
@@ -119,15 +119,6 @@ def parse_sizes(text: str | Sequence[Any]) -> tuple[str, list[float]]:
     return "dp", values
 
 
-def dt_bound(spec: RunSpec, problem) -> float:
-    """An upper bound of the time step: ``dt_fixed``, else CFL h / c0 (every scheme's
-    acoustic limit, ``backends.sph.equations.time_step``, is at most that)."""
-    fixed = float(spec.scheme_params.get("dt_fixed", 0.0) or 0.0)
-    if fixed > 0:
-        return fixed
-    return float(spec.scheme_params["cfl"]) * float(problem.h) / float(problem.c0)
-
-
 def _spec(case: str, scheme: str, key: str, size, steps: int, params: Mapping[str, Any],
           seed: int) -> RunSpec:
     """The timed spec: ``max_steps`` = steps and t_end = T_END_STEPS x steps x dt_bound."""
@@ -135,7 +126,7 @@ def _spec(case: str, scheme: str, key: str, size, steps: int, params: Mapping[st
     over = {"specialise": "on", **params, "max_steps": steps}
     probe = make_spec(case, scheme, t_end=1.0, output_times=[0.0], probe_interval=1.0,
                       overrides=over, seed=seed, **{key: size})
-    t_end = T_END_STEPS * steps * dt_bound(probe, get_case(case).build(probe))
+    t_end = T_END_STEPS * steps * get_case(case).build(probe).dt_bound()
     return make_spec(case, scheme, t_end=t_end, output_times=[0.0], probe_interval=t_end,
                      overrides=over, seed=seed, **{key: size})
 

@@ -247,6 +247,15 @@ class Problem:
     def count(self, kind: int) -> int:
         return int(np.count_nonzero(self.kind == kind))
 
+    def dt_bound(self) -> float:
+        """An upper bound of the time step: ``dt_fixed``, else CFL h / c0 (every scheme's
+        acoustic limit, ``backends.sph.equations.time_step``, is at most that)."""
+        sp = self.spec.scheme_params
+        fixed = float(sp.get("dt_fixed", 0.0) or 0.0)
+        if fixed > 0:
+            return fixed
+        return float(sp["cfl"]) * float(self.h) / float(self.c0)
+
 
 def add_diverged_state(ds, state: dict[str, np.ndarray]) -> None:
     """What a backend adds to a diverged run's Dataset ``ds``: the state ``state``

@@ -251,17 +251,6 @@ def state_health(x, z, u, w, rho, rho0, one, xmin, xmax, zmin, zmax, box_x, box_
     return finite, ratio, first
 
 
-def outside(x, z, domain):
-    """Index of the first particle outside the (non-periodic axes of the) domain, or -1."""
-    bad = np.zeros(x.size, dtype=bool)
-    if not domain.periodic_x:
-        bad |= (x < domain.xmin) | (x > domain.xmax)
-    if not domain.periodic_z:
-        bad |= (z < domain.zmin) | (z > domain.zmax)
-    idx = np.flatnonzero(bad)
-    return int(idx[0]) if idx.size else -1
-
-
 @hot
 def shifting_gradient(nbr, count, kind, fs, cgx, cgz, gx_out, gz_out):
     """The concentration gradient that drives shifting near a free surface: 0 at it;

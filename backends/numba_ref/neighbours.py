@@ -417,7 +417,8 @@ class VerletList:
         while True:
             worst = compact(
                 x, z, self.radius, self.lx, self.lz, self.px, self.pz, self.kernel, self.h,
-                self.with_w, self.cand, self.ccount, self.nbr, self.dx, self.dz, self.wk, self.fk, self.count)
+                self.with_w, self.cand, self.ccount, self.nbr, self.dx, self.dz, self.wk,
+                self.fk, self.count)
             if worst <= self.stride:
                 break
             self._alloc_table(int(worst) + self.margin)

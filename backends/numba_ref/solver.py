@@ -105,15 +105,14 @@ SPECIALISE_WORK = 2e7
 def specialise_loops(problem: Problem, mode: str) -> bool:
     """Whether a run uses the specialised interaction and table loops: ``on``, ``off``,
     or ``auto``: when particles x steps reach :data:`SPECIALISE_WORK`, the steps being
-    t_end / (CFL h / c0) (the acoustic limit bounds every step from above) or
+    t_end / :meth:`harness.problem.Problem.dt_bound` (an upper bound of every step) or
     ``max_steps`` if fewer."""
     if mode not in ("auto", "on", "off"):
         raise ValueError(f"specialise must be auto, on or off, not {mode!r}")
     if mode != "auto":
         return mode == "on"
     sp = problem.spec.scheme_params
-    dt = float(sp.get("dt_fixed", 0.0) or 0.0) or float(sp["cfl"]) * problem.h / problem.c0
-    steps = problem.spec.t_end / dt
+    steps = problem.spec.t_end / problem.dt_bound()
     if int(sp.get("max_steps", 0) or 0) > 0:
         steps = min(steps, float(sp["max_steps"]))
     return problem.n * steps >= SPECIALISE_WORK
@@ -157,16 +156,16 @@ class Simulation(TimeLoop):
         #: when a particle has moved half the skin; the table itself is exact)
         self.skin = neighbour_skin(problem, self.radius, sp.get("neighbour_skin", 0.0))
         #: whether a pass other than the interaction reads the neighbour table
+        #: whether the interaction and the table run with this run's switches compiled in
+        #: (``specialise``; :meth:`.compile.Kernels.specialised`)
+        self.specialise = specialise_loops(problem, sp.get("specialise", "auto"))
         self.needs_table = (self.corrected or sp["shifting"] != 0.0 or sp["shift_velocity"]
                             or self.laminar == ids.LAMINAR_CONSISTENT)
         self.table = VerletList(
             n, self.radius, self.skin, self.k, self.kernel, self.h,
             with_w=self.corrected or sp["shifting"] != 0.0,
             stride=int(4.0 * (self.radius / problem.dp) ** 2) + 8, dtype=dtype,
-            specialise=specialise_loops(problem, sp.get("specialise", "auto")))
-        #: whether the interaction and the table run with this run's switches compiled in
-        #: (``specialise``; :meth:`.compile.Kernels.specialised`)
-        self.specialise = specialise_loops(problem, sp.get("specialise", "auto"))
+            specialise=self.specialise)
         self.interact = (self.k.specialised("interact", forces.interact_flags(
             self.needs_table, self.corrected, self.kernel, self.force_params))
             if self.specialise else self.k.interact)
