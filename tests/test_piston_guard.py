@@ -80,10 +80,65 @@ def test_first_layer_is_the_wall_row_next_to_the_fluid():
     piston = pb.kind == PISTON
     bed = (pb.kind == WALL) & (nrm[:, 1] == 1.0)
     right = (pb.kind == WALL) & (nrm[:, 0] == -1.0)
-    assert np.all(outer[piston] == (np.abs(pb.x[piston] + 0.5 * dx) < 1e-9))
-    assert np.all(outer[bed] == (np.abs(pb.z[bed] + 0.5 * dz) < 1e-9))
-    assert np.all(outer[right] == (np.abs(pb.x[right] - 1.0 - 0.5 * dx) < 1e-9))
+    face = (outer & boundaries.FACE) != 0
+    assert np.all(face[piston] == (np.abs(pb.x[piston] + 0.5 * dx) < 1e-9))
+    assert np.all(face[bed] == (np.abs(pb.z[bed] + 0.5 * dz) < 1e-9))
+    assert np.all(face[right] == (np.abs(pb.x[right] - 1.0 - 0.5 * dx) < 1e-9))
     assert not outer[pb.kind == FLUID].any()
+    # the upper faces: the top row of every piston column and of the far wall, no bed row
+    top = (outer & boundaries.TOP) != 0
+    for wall in (piston, right):
+        for xc in np.unique(np.round(pb.x[wall], 9)):
+            col = wall & (np.abs(pb.x - xc) < 1e-9)
+            assert np.array_equal(top[col], pb.z[col] == pb.z[col].max())
+    assert not top[bed & ~right & ~piston].any()
+
+
+def test_the_top_guard_puts_a_particle_on_the_upper_face_and_leaves_the_side_face_alone():
+    half = 0.05
+    # top-row boundary particle at the origin, sinking with the piston at -0.1 m/s
+    z, w = equations.top_guard(0.01, -0.02, -1.5, 0.0, 0.0, -0.1, half)
+    assert z == pytest.approx(half) and w == -0.1  # on the face, no velocity into it
+    z, w = equations.top_guard(0.01, 0.03, 0.4, 0.0, 0.0, -0.1, half)
+    assert z == pytest.approx(half) and w == 0.4  # rising faster than the wall: kept
+    # above the face, beside the column, or on its side face (|dx| = half): untouched
+    for xi, zi in ((0.01, half), (0.01, 0.07), (0.06, 0.0), (half, 0.0), (-half, 0.0)):
+        assert equations.top_guard(xi, zi, -1.0, 0.0, 0.0, 0.0, half) == (zi, -1.0)
+    # the check: the upper half of a top-row particle's cell is on the face, not inside
+    assert equations.on_wall_top(0.0, True) and equations.on_wall_top(0.04, True)
+    assert not equations.on_wall_top(-0.01, True) and not equations.on_wall_top(0.04, False)
+
+
+def _over_the_piston(pb, depth, speed):
+    """A surface particle moved over the piston's second column, ``depth`` below its
+    top face, falling at ``speed``; its index and the column's top-row z."""
+    i = _first_column_top(pb)
+    piston = np.flatnonzero(pb.kind == PISTON)
+    cols = np.unique(np.round(pb.x[piston], 9))
+    xc = cols[-2]  # the column behind the first layer
+    ztop = pb.z[piston].max()
+    pb.x[i], pb.z[i], pb.u[i], pb.w[i] = xc + 0.1 * pb.dp, ztop + 0.5 * pb.dp - depth, 0.0, -speed
+    return i, ztop
+
+
+def test_a_particle_falling_onto_the_piston_top_is_put_on_it():
+    """A fluid particle thrown over the piston lands on its top (the failure of case3 at
+    dp 0.08 before the guard had the upper face): with the guard it is put back on the
+    face at every step and the run goes on; without, the check names it inside the
+    piston once it is past the top row's centre."""
+    pb = _problem(ramp=0.0, wall_guard="kinematic")
+    i, ztop = _over_the_piston(pb, 0.2 * pb.dp, 6.0)
+    sim = Simulation(pb)
+    for _ in range(10):
+        sim.step(1.0)
+        sim.check(sim.t)
+        assert sim.z[i] >= ztop + 0.5 * pb.dp - 1e-12
+    assert sim.wall_guard_corrections >= 1
+    pb = _problem(ramp=0.0, wall_guard="none")
+    i, _ = _over_the_piston(pb, 0.2 * pb.dp, 6.0)
+    ds = Simulation(pb).run()
+    assert ds.attrs["status"] == "diverged"
+    assert ds.attrs["reason"].startswith(f"fluid particle {i} is inside the piston")
 
 
 def test_a_particle_pushed_against_the_moving_piston_at_the_surface_is_pushed_back():
@@ -152,6 +207,13 @@ def test_the_check_tolerates_half_a_spacing_and_names_the_wall_or_the_piston():
         _checked(_problem(), i, -0.6, 0.3)  # behind its back face (four layers)
     # above the piston's top it is not behind it
     _checked(_problem(), i, -0.1, 1.2)
+    # within half a spacing of the top face it is on the face; below the top row's
+    # centre it is inside
+    pb = _problem()
+    ztop = pb.z[pb.kind == PISTON].max()
+    _checked(_problem(), i, -0.15, ztop + 0.2 * pb.dp)
+    with pytest.raises(Diverged, match=f"fluid particle {i} is inside the piston"):
+        _checked(_problem(), i, -0.15, ztop - 0.2 * pb.dp)
 
 
 def test_the_sorted_parallel_backend_guards_and_checks_like_the_reference():

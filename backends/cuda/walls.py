@@ -123,7 +123,9 @@ def build(F, threads: int, separation):
     def wall_guard(x, z, u, w, kind, outer, nrm, nbr, count, half):
         """``boundaries.wall_guard`` (``wall_guard = kinematic``): a fluid particle in the
         cell of a first-layer boundary neighbour goes back onto the wall's face without
-        its velocity into the wall; reads boundary entries, writes fluid ones, in place."""
+        its velocity into the wall, one in the cell of a column's top row onto its upper
+        face (``outer``: ``boundaries.first_layer``'s bits, FACE = 1, TOP = 2); reads
+        boundary entries, writes fluid ones, in place."""
         i = cuda.grid(1)
         if i >= x.size or kind[i] != FLUID:
             return
@@ -135,8 +137,11 @@ def build(F, threads: int, separation):
             j = nbr[k, i]
             if kind[j] == FLUID or outer[j] == 0:
                 continue
-            xi, zi, ui, wi = eq.wall_guard(xi, zi, ui, wi, x[j], z[j], u[j], w[j], nrm[0, j],
-                                           nrm[1, j], half)
+            if outer[j] & 1:
+                xi, zi, ui, wi = eq.wall_guard(xi, zi, ui, wi, x[j], z[j], u[j], w[j],
+                                               nrm[0, j], nrm[1, j], half)
+            if outer[j] & 2:
+                zi, wi = eq.top_guard(xi, zi, wi, x[j], z[j], w[j], half)
         x[i] = xi
         z[i] = zi
         u[i] = ui
@@ -160,7 +165,8 @@ def build(F, threads: int, separation):
                 if kind[j] == FLUID:
                     continue
                 dn, dt = eq.wall_offset(x[i] - x[j], z[i] - z[j], nrm[0, j], nrm[1, j])
-                if eq.inside_wall(dn, dt, outer[j] == 1, half):
+                if (eq.inside_wall(dn, dt, (outer[j] & 1) != 0, half)
+                        and not eq.on_wall_top(z[i] - z[j], (outer[j] & 2) != 0)):
                     reason = 1 + kind[j]
                     break
         if reason != 0:

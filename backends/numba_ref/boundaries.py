@@ -123,11 +123,21 @@ def damp(dt, x, u, w, kind, x0, x1, lam):
         w[i] *= f
 
 
+#: bits of :func:`first_layer`'s code: the particle is in its wall's first layer along
+#: its normal (the face the guard pushes onto), and in the top row of a wall column
+#: whose normal is not vertical (the piston's top, the far wall's top)
+FACE = 1
+TOP = 2
+
+
 def first_layer(x, z, kind, normal_x, normal_z, dp):
-    """1 for each boundary particle of a wall's first layer: no boundary particle of its
-    kind and normal lies one spacing in front of it (along its normal, within half a
-    spacing); 0 for deeper layers and for fluid. Found once, from the initial lattice
-    (a piston moves rigidly, so its layers keep their order)."""
+    """Per particle, which faces of its wall a boundary particle carries (bits, 0 for
+    fluid): ``FACE`` where no boundary particle of its kind and normal lies one spacing
+    in front of it (along its normal, within half a spacing), i.e. its wall's first layer;
+    ``TOP`` where its normal is not vertical and no boundary particle of its kind lies one
+    spacing above it, i.e. the upper face of a wall column such as the piston, onto which
+    a particle thrown over the wall can fall. Found once, from the initial lattice (a
+    piston moves rigidly, so its layers keep their order)."""
     from scipy.spatial import cKDTree
 
     out = np.zeros(kind.size, np.uint8)
@@ -136,16 +146,28 @@ def first_layer(x, z, kind, normal_x, normal_z, dp):
         return out
     pts = np.column_stack([x[bound], z[bound]])
     tree = cKDTree(pts)
-    ahead = pts + dp * np.column_stack([normal_x[bound], normal_z[bound]])
-    near = tree.query_ball_point(ahead, 0.5 * dp)
-    # every (particle, candidate ahead of it) pair as two flat index arrays
-    lens = np.fromiter((len(n) for n in near), np.int64, count=bound.size)
-    i = bound[np.repeat(np.arange(bound.size), lens)]
-    j = bound[np.fromiter(itertools.chain.from_iterable(near), np.int64, count=int(lens.sum()))]
+
+    def _pairs(ahead):
+        """(particle, boundary particle within half a spacing of ``ahead``) index pairs."""
+        near = tree.query_ball_point(ahead, 0.5 * dp)
+        lens = np.fromiter((len(n) for n in near), np.int64, count=bound.size)
+        i = bound[np.repeat(np.arange(bound.size), lens)]
+        j = bound[np.fromiter(itertools.chain.from_iterable(near), np.int64,
+                              count=int(lens.sum()))]
+        return i, j
+
+    i, j = _pairs(pts + dp * np.column_stack([normal_x[bound], normal_z[bound]]))
     same = ((j != i) & (kind[j] == kind[i]) & (np.abs(normal_x[j] - normal_x[i]) < 1e-9)
             & (np.abs(normal_z[j] - normal_z[i]) < 1e-9))
-    out[bound] = 1
-    out[i[same]] = 0
+    face = np.zeros(kind.size, bool)
+    face[bound] = True
+    face[i[same]] = False
+    i, j = _pairs(pts + np.array([0.0, dp]))
+    top = np.zeros(kind.size, bool)
+    top[bound] = np.abs(normal_z[bound]) < 0.5
+    top[i[(j != i) & (kind[j] == kind[i])]] = False
+    out[face] |= FACE
+    out[top] |= TOP
     return out
 
 
@@ -177,7 +199,9 @@ def wall_guard(x, z, u, w, kind, outer, normal_x, normal_z, half, x0, z0, cell, 
     """The kinematic no-penetration guard (``wall_guard = kinematic``): every fluid particle
     in the cell of a first-layer boundary particle (behind that wall's face) goes back onto
     the face, its velocity relative to the wall losing its part into the wall
-    (:func:`backends.sph.equations.wall_guard`); the boundary particles within one cell
+    (:func:`backends.sph.equations.wall_guard`), and one in the cell of a wall column's
+    top row goes up onto its upper face (:func:`backends.sph.equations.top_guard`;
+    ``outer`` holds :func:`first_layer`'s bits); the boundary particles within one cell
     of :func:`bin_boundary` (side >= 2 ``half``) around it are tried. Reads boundary
     entries and writes fluid ones only, so it updates (x, z, u, w) in place; moved[i] = 1
     where it moved particle i."""
@@ -192,9 +216,11 @@ def wall_guard(x, z, u, w, kind, outer, normal_x, normal_z, half, x0, z0, cell, 
             for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):
                 j = head[oz * ncx + ox]
                 while j >= 0:
-                    if outer[j]:
+                    if outer[j] & FACE:
                         xi, zi, ui, wi = eq.wall_guard(xi, zi, ui, wi, x[j], z[j], u[j],
                                                        w[j], normal_x[j], normal_z[j], half)
+                    if outer[j] & TOP:
+                        zi, wi = eq.top_guard(xi, zi, wi, x[j], z[j], w[j], half)
                     j = nxt[j]
         if xi != x[i] or zi != z[i]:
             moved[i] = 1
@@ -207,8 +233,9 @@ def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0,
     """flag[i] = 1 for a fluid particle behind the piston (x < ``back``, its back face, and
     z < ``top``, its top; ``back`` = -inf without a piston), 1 + kind_j for one inside a
     wall (more than half a spacing behind the face of boundary particle j's wall:
-    :func:`backends.sph.equations.inside_wall`), else 0; the boundary particles within
-    one cell of :func:`bin_boundary` around it are tried."""
+    :func:`backends.sph.equations.inside_wall`, and not within half a spacing of its
+    upper face where j is in a column's top row: ``on_wall_top``), else 0; the boundary
+    particles within one cell of :func:`bin_boundary` around it are tried."""
     for i in prange(x.size):
         flag[i] = 0
         if kind[i] != FLUID:
@@ -224,7 +251,8 @@ def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0,
                 while j >= 0 and flag[i] == 0:
                     dn, dt = eq.wall_offset(x[i] - x[j], z[i] - z[j], normal_x[j],
                                             normal_z[j])
-                    if eq.inside_wall(dn, dt, outer[j] == 1, half):
+                    if (eq.inside_wall(dn, dt, (outer[j] & FACE) != 0, half)
+                            and not eq.on_wall_top(z[i] - z[j], (outer[j] & TOP) != 0)):
                         flag[i] = 1 + kind[j]
                     j = nxt[j]
 

@@ -380,6 +380,14 @@ def inside_wall(dn, dt, outer_j, half):
     return dn < F(0.0) or not outer_j
 
 
+def on_wall_top(dz, top_j):
+    """Whether a fluid particle in the cell of boundary particle j lies in the upper half
+    of it where j is in the top row of a wall column (``top_j``: no particle of its wall
+    above it), i.e. within half a spacing of the wall's upper face, not inside the wall
+    (``dz`` = z_i - z_j)."""
+    return top_j and dz >= F(0.0)
+
+
 def wall_guard(x_i, z_i, u_i, w_i, x_j, z_j, u_j, w_j, nx, nz, half):
     """The kinematic no-penetration guard of fluid particle i against a boundary particle
     j of a wall's first layer (normal (nx, nz) into the fluid, velocity (u_j, w_j)): where
@@ -396,6 +404,20 @@ def wall_guard(x_i, z_i, u_i, w_i, x_j, z_j, u_j, w_j, nx, nz, half):
             u_i = u_i - vn * nx
             w_i = w_i - vn * nz
     return x_i, z_i, u_i, w_i
+
+
+def top_guard(x_i, z_i, w_i, x_j, z_j, w_j, half):
+    """The kinematic guard of a wall column's upper face (the top of the piston): a fluid
+    particle in the cell of a top-row boundary particle j, strictly within its width
+    (|x_i - x_j| < half, so that a particle already put on the column's side face by
+    :func:`wall_guard` is left there), goes up onto the face, half a spacing above j,
+    and loses its downward velocity relative to j. Returns (z_i, w_i)."""
+    dz = z_i - z_j
+    if abs(x_i - x_j) < half and dz >= -half and dz < half:
+        z_i = z_j + half
+        if w_i < w_j:
+            w_i = w_j
+    return z_i, w_i
 
 
 def density_floor(kind_i, rho_i, rho0):
