@@ -108,7 +108,7 @@ _COMMON = (
 EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
                       "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none",
                       "continuity_form": "scheme", "shift_density": False,
-                      "specialise": "auto"}
+                      "specialise": "auto", "fs_blend": 0.0}
 
 # Eq. (19)'s free-surface criteria (docs/free-surface.md has the measurements).
 # Readings: "det(B_i) <= 0.65" is det of the moment matrix A_i = B_i^-1 (det(B_i) itself
@@ -148,6 +148,12 @@ _CORRECTED = (
           "flagged at the previous force evaluation stays flagged while det(A_i) <= this "
           "(<= fs_det_b: none, the flag is eq. (19)'s alone); docs/free-surface.md",
           lo=0.0, hi=2.0),
+    Param("fs_blend", 0.0, "1", "a continuous switch of the operators at the free surface: "
+          "a particle with fs_det_b < det(A_i) < fs_det_b + this takes the corrected "
+          "operators' forces and density rate with the weight (det(A_i) - fs_det_b) / "
+          "this and the standard ones' with the rest, so that its forces do not jump "
+          "when det(A_i) crosses fs_det_b (0: the switch of Table 2 step 7; numba "
+          "backends only; docs/free-surface.md)", lo=0.0, hi=1.0),
     Param("min_det", 0.05, "1", "B_i is used only where det of its inverse exceeds this; "
           "otherwise the particle falls back to the standard gradient", lo=0.0, hi=1.0),
 )

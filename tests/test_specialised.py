@@ -26,7 +26,8 @@ def _interact_args(sim):
     vol = sim.mass / sim.rho
     return (tab.pairs(), (tab.nbr, tab.dx, tab.dz, tab.count, tab.fk), sim.needs_table,
             sim.x, sim.z, (sim.mass, vol, sim.rho, sim.u, sim.w, ev.p), sim.kind,
-            sim.moves, sim.include, sim.corrected, sim.corr, ev.bmat, sim.force_params,
+            sim.moves, sim.include, sim.corrected, sim.corr, (sim.blending, sim.weight),
+            ev.bmat, sim.force_params,
             (ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz), ev.ax, ev.az, ev.drho, ev.mu)
 
 
@@ -60,7 +61,7 @@ def test_specialised_interaction_and_table_are_the_generic_ones_to_the_last_bit(
 
 def test_specialised_loops_are_compiled_once_per_flavour_and_flags_from_one_source():
     ref, par = flavours.reference_kernels(), flavours.parallel_kernels()
-    flags = (True, True, 0, True, 0, 2, 0)
+    flags = (True, True, 0, True, 0, 2, 0, False)
     a, b = ref.specialised("interact", flags), par.specialised("interact", flags)
     assert ref.specialised("interact", flags) is a  # made once
     assert a is not b and not a.targetoptions.get("parallel") and b.targetoptions["parallel"]

@@ -72,6 +72,21 @@ def free_surface_flags(kind, det_a, b_ok, bmat, wsum, cgx, cgz, h, t_det, t_sum,
 
 
 @hot
+def correction_weights(kind, corr, det_a, t_det, width, weight):
+    """weight[i]: the corrected operators' share of fluid particle i's forces with the
+    continuous switch (``fs_blend``; :func:`backends.sph.equations.correction_weight`)
+    where i takes them (corr[i] = 1, after step 7's flags), 0 where it does not; a
+    boundary particle keeps its operators (1), as eq. (19) flags fluid only."""
+    for i in prange(kind.size):
+        if corr[i] != 1:
+            weight[i] = 0.0
+        elif kind[i] != FLUID:
+            weight[i] = 1.0
+        else:
+            weight[i] = eq.correction_weight(det_a[i], t_det, width)
+
+
+@hot
 def wall_pressure(nbr, dxs, dzs, count, wk, fk, mass, rho, kind, include, normal_x,
                   normal_z, gx, gz, a_piston, h, rho0, min_det, den_min, p, mode):
     """Eq. (18) for every included wall and piston particle, over its included fluid

@@ -59,7 +59,7 @@ def _pair(i, k, stored, pairs, table, x, z, r2max, c_f):
 
 @hot
 def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
-             bmat, prm, lap, ax, az, drho, mu_i):
+             blend, bmat, prm, lap, ax, az, drho, mu_i):
     """Fill ax, az, drho and mu_i = max_j |mu_ij|; return max_i mu_i (for the time step).
 
     With ``stored`` the pairs come from ``table`` = (nbr, dx, dz, count, F_ij), the
@@ -73,9 +73,13 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
     volume = mass / rho, rho, u, w, p), ``prm`` a :class:`ForceParams`, ``lap`` = (g,
     du/dx, du/dz, dw/dx, dw/dz) for the consistent Laplacian. With ``corrected``,
     particle i takes the corrected operators where corr[i] = 1 (B_i formed, not at the
-    free surface).
+    free surface). ``blend`` = (on, weight): with ``on`` (``fs_blend``), a particle on
+    the corrected operators with weight[i] < 1 adds up its pairs with both operators
+    and takes weight[i] of the corrected sums and the rest of the standard ones
+    (:func:`backends.sph.pairs.blend_sums`).
     """
     mass, volume, rho, u, w, p = fields
+    blending, weight = blend
     lap_g, dudx, dudz, dwdx, dwdz = lap
     r2max = pairs[2] * pairs[2]
     c_f = eq.kernel_factors(pairs[7], pairs[8])[1]
@@ -91,6 +95,8 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
         g_i = (lap_g[i, 0], lap_g[i, 1], lap_g[i, 2])
         grad_i = (dudx[i], dudz[i], dwdx[i], dwdz[i])
         acc = (0.0, 0.0, 0.0, 0.0, 0.0)
+        both = blending and c_i and weight[i] < 1.0
+        acc_s = (0.0, 0.0, 0.0, 0.0, 0.0)
         for k in range(entries[i]):
             j, dx, dz, f, near = _pair(i, k, stored, pairs, table, x, z, r2max, c_f)
             if not near:
@@ -101,29 +107,38 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
             other = (mass[j], volume[j], rho[j], p[j], u[j], w[j], fluid_j)
             acc = eq.interaction_add(acc, c_i, own, b_i, other, dx, dz, f, prm, g_i,
                                      grad_i)
+            if both:
+                acc_s = eq.interaction_add(acc_s, False, own, b_i, other, dx, dz, f, prm,
+                                           g_i, grad_i)
+        if both:
+            acc = eq.blend_sums(acc, acc_s, weight[i])
         ax[i], az[i], drho[i], mu_i[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
     return np.max(mu_i) if n > 0 else 0.0
 
 
-def interact_flags(stored: bool, corrected: bool, kernel: int, prm: ForceParams) -> tuple:
+def interact_flags(stored: bool, corrected: bool, kernel: int, prm: ForceParams,
+                   blending: bool = False) -> tuple:
     """The switches of :func:`interact` that :meth:`.compile.Kernels.specialised` compiles
-    in: (stored, corrected, kernel, artificial, laminar, diffusion, continuity)."""
+    in: (stored, corrected, kernel, artificial, laminar, diffusion, continuity,
+    blending)."""
     return (bool(stored), bool(corrected), int(kernel), bool(prm.artificial),
-            int(prm.laminar), int(prm.diffusion), int(prm.continuity))
+            int(prm.laminar), int(prm.diffusion), int(prm.continuity), bool(blending))
 
 
 @specialiser("interact")
 def _interact_fixed(body, flags):
     """:func:`interact` with :func:`interact_flags` fixed (the arguments they replace are
-    ignored: ``stored``, ``corrected``, the kernel in ``pairs``, four fields of ``prm``)."""
-    s_c, c_c, k_c, art_c, lam_c, dif_c, con_c = flags
+    ignored: ``stored``, ``corrected``, the kernel in ``pairs``, four fields of ``prm``,
+    the switch of ``blend``)."""
+    s_c, c_c, k_c, art_c, lam_c, dif_c, con_c, bl_c = flags
 
     def interact_fixed(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
-                       corr, bmat, prm, lap, ax, az, drho, mu_i):
+                       corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
         cand, ccount, radius, lx, lz, px, pz, _, h = pairs
         fixed = (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8],
                  prm[9], art_c, lam_c, dif_c, prm[13], prm[14], prm[15], prm[16], prm[17],
                  con_c)
         return body((cand, ccount, radius, lx, lz, px, pz, k_c, h), table, s_c, x, z, fields,
-                    kind, moves, include, c_c, corr, bmat, fixed, lap, ax, az, drho, mu_i)
+                    kind, moves, include, c_c, corr, (bl_c, blend[1]), bmat, fixed, lap, ax,
+                    az, drho, mu_i)
     return interact_fixed

@@ -166,10 +166,14 @@ class Simulation(TimeLoop):
             with_w=self.corrected or sp["shifting"] != 0.0,
             stride=int(4.0 * (self.radius / problem.dp) ** 2) + 8, dtype=dtype,
             specialise=self.specialise)
+        #: the continuous switch of the operators at the free surface (``fs_blend``)
+        self.blending = bool(self.corrected and problem.free_surface
+                             and sp.get("fs_blend", 0.0) > 0.0)
         self.interact = (self.k.specialised("interact", forces.interact_flags(
-            self.needs_table, self.corrected, self.kernel, self.force_params))
-            if self.specialise else self.k.interact)
+            self.needs_table, self.corrected, self.kernel, self.force_params,
+            self.blending)) if self.specialise else self.k.interact)
         self.ev = Evaluation(n, dtype)
+        self.weight = np.ones(n if self.blending else 1, dtype)
         self.corr = np.zeros(n, np.uint8)
         self.self_w = equations.kernel_w(self.kernel, 0.0, self.h)
         self.times = PhaseTimes()
@@ -284,6 +288,10 @@ class Simulation(TimeLoop):
                                       self.sp["fs_norm_b"], self.sp["fs_det_release"],
                                       self.fs)
             self.corr[self.fs == 1] = 0
+            if self.blending:
+                self.k.correction_weights(self.kind, self.corr, ev.det_a,
+                                          self.sp["fs_det_b"], self.sp["fs_blend"],
+                                          self.weight)
         if consistent:
             self.k.laplacian_weights(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
                                      self.include, self.h, ev.lap_norm)
@@ -299,7 +307,8 @@ class Simulation(TimeLoop):
         mu_max = self.interact(
             tab.pairs(), (tab.nbr, tab.dx, tab.dz, tab.count, tab.fk), self.needs_table,
             x, z, (self.mass, volume, rho, u, w, ev.p),
-            self.kind, self.moves, self.include, self.corrected, self.corr, ev.bmat,
+            self.kind, self.moves, self.include, self.corrected, self.corr,
+            (self.blending, self.weight), ev.bmat,
             self.force_params, (ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz),
             ev.ax, ev.az, ev.drho, ev.mu)
         if self.wall_eq18:  # wall density is not integrated: eq. (18) gives the pressure

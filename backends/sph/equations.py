@@ -359,6 +359,22 @@ def free_surface_held(flagged_before, det_a, t_release):
     return flagged_before != 0 and det_a <= t_release
 
 
+def correction_weight(det_a, t_det, width):
+    """The weight of the corrected operators of a particle that Table 2 step 7 leaves on
+    them, with the switch made continuous over a band of det A_i (scheme parameter
+    ``fs_blend`` = ``width``): (det A_i - t_det) / width within the band above the
+    threshold t_det of eq. (19), 0 below it (where eq. (19)'s other criteria left a
+    particle with det A_i <= t_det unflagged), 1 above it or with no band."""
+    if width <= F(0.0):
+        return F(1.0)
+    s = (det_a - t_det) / width
+    if s <= F(0.0):
+        return F(0.0)
+    if s >= F(1.0):
+        return F(1.0)
+    return s
+
+
 def wall_offset(dx, dz, nx, nz):
     """(dn, dt): the offset r_i - r_j = (dx, dz) of a fluid particle i from boundary
     particle j, along j's normal (nx, nz) into the fluid and along its tangent (-nz, nx)."""

@@ -35,6 +35,16 @@ def interacts(fluid_i, fluid_j, included_j):
     return included_j and (fluid_i or fluid_j)
 
 
+def blend_sums(acc_c, acc_s, s):
+    """The accumulations of :func:`interaction_add` of one particle with the corrected
+    operators (``acc_c``) and the standard ones (``acc_s``) weighted s and 1 - s (the
+    continuous switch, ``fs_blend``); the largest |mu_ij| of either."""
+    r = F(1.0) - s
+    return (s * acc_c[0] + r * acc_s[0], s * acc_c[1] + r * acc_s[1],
+            s * acc_c[2] + r * acc_s[2], s * acc_c[3] + r * acc_s[3],
+            max(acc_c[4], acc_s[4]))
+
+
 def interaction_add(acc, corrected, own, b, other, dx, dz, f, prm, g_i, grad_i):
     """``acc`` = (a_x, a_z, continuity sum, diffusion sum, max_j |mu_ij|) of particle i
     with neighbour j added. ``own`` = (rho_i, p_i, u_i, w_i, fluid_i, moves_i),
