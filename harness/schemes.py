@@ -148,12 +148,14 @@ _CORRECTED = (
           "flagged at the previous force evaluation stays flagged while det(A_i) <= this "
           "(<= fs_det_b: none, the flag is eq. (19)'s alone); docs/free-surface.md",
           lo=0.0, hi=2.0),
-    Param("fs_blend", 0.0, "1", "a continuous switch of the operators at the free surface: "
-          "a particle with fs_det_b < det(A_i) < fs_det_b + this takes the corrected "
-          "operators' forces and density rate with the weight (det(A_i) - fs_det_b) / "
-          "this and the standard ones' with the rest, so that its forces do not jump "
-          "when det(A_i) crosses fs_det_b (0: the switch of Table 2 step 7; numba "
-          "backends only; docs/free-surface.md)", lo=0.0, hi=1.0),
+    Param("fs_blend", 0.1, "1", "a continuous switch of the operators at the free surface "
+          "(not in the paper): a fluid particle with fs_det_b < det(A_i) < fs_det_b + this "
+          "takes the corrected operators' forces and density rate with the weight "
+          "(det(A_i) - fs_det_b) / this and the standard ones' with the rest, so that its "
+          "forces do not jump when det(A_i) crosses fs_det_b; with it all eleven corrected "
+          "Table 3 cases run to 15 s at dp 0.08, case3 included (0: the plain switch of "
+          "Table 2 step 7, under which case3 diverges there; numba backends only; "
+          "docs/free-surface.md)", lo=0.0, hi=1.0),
     Param("min_det", 0.05, "1", "B_i is used only where det of its inverse exceeds this; "
           "otherwise the particle falls back to the standard gradient", lo=0.0, hi=1.0),
 )

@@ -51,7 +51,7 @@ class RunSpec:
         d = json.loads(text)
         d.pop("spec_version", None)
         d["output_times"] = tuple(d["output_times"])
-        d["scheme_params"] = {**EXECUTION_DEFAULTS, **d["scheme_params"]}
+        d["scheme_params"] = {**_execution_defaults_of(d["scheme"]), **d["scheme_params"]}
         return cls(**d)
 
     def content_hash(self) -> str:
@@ -71,6 +71,17 @@ class RunSpec:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
         d.update(changes)
         return RunSpec(**d)
+
+
+def _execution_defaults_of(scheme: str) -> dict[str, Any]:
+    """The hash-neutral defaults of the parameters ``scheme`` has (a parameter of one
+    scheme only, such as the corrected scheme's ``fs_blend``, is not given to the other)."""
+    from .schemes import SCHEMES
+
+    known = SCHEMES.get(scheme)
+    if known is None:
+        return dict(EXECUTION_DEFAULTS)
+    return {k: v for k, v in EXECUTION_DEFAULTS.items() if k in known.params}
 
 
 def _execution_default(name: str, value: Any) -> bool:

@@ -54,6 +54,9 @@ WAVEMAKER = {
     "wm_standard_f32": ("SS", 3, "float32", ()),
     "wm_corrected_f32": ("case4", 3, "float32", ()),
     "wm_outside_f64": ("SS", 2, "float64", (7, 3)),
+    # the continuous switch over a band so wide that every unflagged fluid particle of
+    # the tiny flume is blended (at the default 0.1 few or none are)
+    "wm_blend_f64": ("case4", 3, "float64", (), {"fs_blend": 0.5}),
 }
 WM_PARAMS = {"flume_length": 1.0, "probe_x": 0.5, "ramp_periods": 0.0}
 
@@ -105,11 +108,12 @@ def run_case(name: str) -> dict:
     return res
 
 
-def wm_spec(variant, steps, precision):
+def wm_spec(variant, steps, precision, extra=None):
     t_end = max(0.01, 1e-3 * steps)  # dt < 0.5 ms here: max_steps ends the run first
     return make_spec("wavemaker", None, variant=variant, dp=0.1, t_end=t_end,
                      output_times=(0.0, t_end), probe_interval=1e-3,
-                     overrides={**WM_PARAMS, "max_steps": steps, "precision": precision})
+                     overrides={**WM_PARAMS, "max_steps": steps, "precision": precision,
+                                **(extra or {})})
 
 
 def wm_problem(spec, moved):
@@ -126,11 +130,13 @@ def plain(v):
 
 
 def run_wavemaker(name: str) -> dict:
-    variant, steps, precision, moved = WAVEMAKER[name]
+    variant, steps, precision, moved, *extra = WAVEMAKER[name]
+    extra = extra[0] if extra else None
     if not moved and os.environ.get("WM_STEPS"):
         steps = int(os.environ["WM_STEPS"])
-    ref = get_backend("numba").run(wm_problem(wm_spec(variant, steps, "float64"), moved))
-    pb = wm_problem(wm_spec(variant, steps, precision), moved)
+    ref = get_backend("numba").run(wm_problem(wm_spec(variant, steps, "float64", extra),
+                                              moved))
+    pb = wm_problem(wm_spec(variant, steps, precision, extra), moved)
     got = get_backend("cuda").run(pb)
     res = {
         "attrs": {k: plain(v) for k, v in got.attrs.items()},
@@ -144,6 +150,12 @@ def run_wavemaker(name: str) -> dict:
     }
     if got.attrs["status"] != "ok":
         return res
+    if extra:  # how much the extra parameters change the reference's run
+        plain_ref = get_backend("numba").run(wm_problem(wm_spec(variant, steps, "float64"),
+                                                        moved))
+        res["extra_vs_plain"] = max(
+            float(np.abs(plain_ref[f].values[-1] - ref[f].values[-1]).max()
+                  / np.abs(ref[f].values[-1]).max()) for f in ("u", "w"))
     res["diff"] = {f: float(np.abs(got[f].values[-1] - ref[f].values[-1]).max()
                             / np.abs(ref[f].values[-1]).max()) for f in FIELDS}
     res["abs"] = {f: float(np.abs(got[f].values[-1] - ref[f].values[-1]).max())

@@ -14,7 +14,6 @@ from backends.numba_ref.solver import Simulation
 from backends.sph import equations
 from backends.sph import pairs as pair_eqs
 from harness.cases import get_case
-from harness.errors import CapabilityError
 from harness.sweep import spec_sweep
 
 
@@ -98,17 +97,19 @@ def test_the_solver_blends_the_particles_of_the_band_only():
     assert sim.blending and not _flume(0.0).blending
 
 
-def test_fs_blend_at_zero_leaves_the_run_hash_and_its_numbers_alone():
-    (plain,) = spec_sweep("wavemaker", None, "case4", dp=0.08, t_end=0.05)
+def test_the_default_band_is_in_the_hash_and_the_plain_switch_keeps_the_old_hash():
+    """fs_blend = 0 (the plain switch) is left out of the spec's hash, so a run made
+    before the parameter existed is found again with --set fs_blend=0; the default
+    band is in it, so runs with and without it are never mixed up in the cache."""
+    (default,) = spec_sweep("wavemaker", None, "case4", dp=0.08, t_end=0.05)
     (zero,) = spec_sweep("wavemaker", None, "case4", dp=0.08, t_end=0.05,
                          params={"fs_blend": 0.0})
-    assert plain.content_hash() == zero.content_hash()
+    assert default.scheme_params["fs_blend"] == 0.1
+    assert default.to_dict()["scheme_params"]["fs_blend"] == 0.1
+    assert "fs_blend" not in zero.to_dict()["scheme_params"]
+    assert default.content_hash() != zero.content_hash()
+    # Taylor-Green has no free surface: the band is in its spec but blends nothing
+    tg = Simulation(get_case("taylor_green").build(
+        spec_sweep("taylor_green", "corrected", None, nx=16, t_end=0.01)[0]))
+    assert not tg.blending
 
-
-def test_the_cuda_backend_refuses_fs_blend():
-    from backends.sph.capabilities import refuse_fs_blend
-
-    (spec,) = spec_sweep("wavemaker", None, "case4", dp=0.08, t_end=0.05,
-                         params={"fs_blend": 0.1})
-    with pytest.raises(CapabilityError, match="backend 'cuda' has no fs_blend"):
-        refuse_fs_blend("cuda", spec)

@@ -102,10 +102,12 @@ def build(F, separation):
     def interact(x, z, u, w, rho, p, vol, mass, kind, moves, include, corr, nbr, count, lx,
                  lz, px, pz, kernel, h, c0, rho0, b_eos, alpha, nu, delta, artificial,
                  laminar, diffusion, continuity, a, c2, c3, c4, c5, gx, gz, hold_bound, bmat,
-                 lap, grad, ax, az, drho, mu_out):
+                 lap, grad, blending, weight, ax, az, drho, mu_out):
         """``artificial``, ``laminar``, ``diffusion``: the terms of ``pairs.prm``;
         ``a, c2 .. c5``: Fourtakas's series; ``hold_bound``: boundary density rate 0
-        (eq. (18) gives their pressure)."""
+        (eq. (18) gives their pressure); ``blending``: the continuous switch
+        (``fs_blend``), a particle on the corrected operators with weight_i < 1 takes
+        that share of their sums and the rest of the standard ones'."""
         i = cuda.grid(1)
         if i >= x.size:
             return
@@ -126,6 +128,8 @@ def build(F, separation):
             g_i = (ZERO, ZERO, ZERO)
             grad_i = (ZERO, ZERO, ZERO, ZERO)
         acc = (ZERO, ZERO, ZERO, ZERO, ZERO)
+        acc_s = (ZERO, ZERO, ZERO, ZERO, ZERO)
+        both = blending and c_i and weight[i] < F(1.0)
         for k in range(count[i]):
             j = nbr[k, i]
             fluid_j = kind[j] == FLUID
@@ -135,6 +139,11 @@ def build(F, separation):
             f = eq.kernel_f(kernel, math.sqrt(dx * dx + dz * dz), h)
             other = (mass[j], vol[j], rho[j], p[j], u[j], w[j], fluid_j)
             acc = eq.interaction_add(acc, c_i, own, b_i, other, dx, dz, f, prm, g_i, grad_i)
+            if both:
+                acc_s = eq.interaction_add(acc_s, False, own, b_i, other, dx, dz, f, prm,
+                                           g_i, grad_i)
+        if both:
+            acc = eq.blend_sums(acc, acc_s, weight[i])
         ax[i], az[i], rate, mu_out[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
         drho[i] = ZERO if (hold_bound and not fluid_i) else rate
 

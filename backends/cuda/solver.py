@@ -168,6 +168,10 @@ class CudaSimulation(TimeLoop):
         self.ax, self.az, self.drho, self.det_a, self.wsum = (arr(n) for _ in range(5))
         self.bmat, self.grad, self.cg, self.lap = arr(3, n), arr(4, n), arr(2, n), arr(3, n)
         self.sg = arr(2, n)
+        #: the continuous switch of the operators at the free surface (``fs_blend``)
+        self.blending = bool(self.corrected and problem.free_surface
+                             and self.sp.get("fs_blend", 0.0) > 0.0)
+        self.weight = cuda.to_device(np.ones(n, F))
         self.out = cuda.to_device(np.zeros(3, F))
         # [non-finite, table overflow, first particle outside, eq. (18), extrapolated, fs]
         self.flags = cuda.to_device(np.zeros(6, np.int32))
@@ -214,8 +218,8 @@ class CudaSimulation(TimeLoop):
             k["free_surface"][bp, th](self.kind, self.det_a, self.ok, self.bmat, self.wsum,
                                       self.cg, h, F(sp["fs_det_b"]), F(sp["fs_kernel_sum"]),
                                       F(sp["fs_grad_sum"]), F(sp["fs_norm_b"]),
-                                      F(sp["fs_det_release"]), self.fs,
-                                      self.corr)
+                                      F(sp["fs_det_release"]), F(sp.get("fs_blend", 0.0)),
+                                      self.fs, self.corr, self.weight)
         self.ev[e0 + 2].record()
         gx, gz = F(pb.gravity[0]), F(pb.gravity[1])
         if self.wall_eq18:  # Table 2, step 3
@@ -231,8 +235,8 @@ class CudaSimulation(TimeLoop):
                               ids.has_artificial(self.visc), self.laminar, self.diffusion,
                               ids.CONTINUITY_FORMS[sp.get("continuity_form", "scheme")],
                               *(F(c) for c in self.series), gx, gz, self.wall_eq18,
-                              self.bmat, self.lap, self.grad, self.ax, self.az, self.drho,
-                              self.mu)
+                              self.bmat, self.lap, self.grad, self.blending, self.weight,
+                              self.ax, self.az, self.drho, self.mu)
         if self.wall_eq18 or self.detect_fs:
             k["count_modes"][self.reduce_blocks(), th](self.mode, self.fs, self.flags)
         self.ev[e0 + 3].record()

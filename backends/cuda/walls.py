@@ -36,6 +36,7 @@ def build(F, threads: int, separation):
     minimum-image device function of :mod:`.cells`."""
     eq = device_functions(F)
     ZERO = F(0.0)
+    ONE = F(1.0)
     i32 = numba.int32
 
     @cuda.jit
@@ -49,14 +50,16 @@ def build(F, threads: int, separation):
 
     @cuda.jit
     def free_surface(kind, det_a, ok, bmat, wsum, cg, h, t_det, t_sum, t_grad, t_normb,
-                     t_release, fs, corr):
+                     t_release, width, fs, corr, weight):
         """fs_i = 1 for the fluid particles that meet eq. (19) or were flagged before and
-        are held (its hysteresis); then corr_i = 0."""
+        are held (its hysteresis); then corr_i = 0; weight_i the corrected operators'
+        share with the continuous switch over ``width`` (``boundaries.correction_weights``)."""
         i = cuda.grid(1)
         if i >= kind.size:
             return
         if kind[i] != FLUID:
             fs[i] = 0
+            weight[i] = ONE if corr[i] == 1 else ZERO
             return
         if (eq.free_surface_eq19(det_a[i], wsum[i], cg[0, i], cg[1, i], ok[i] == 1,
                                  bmat[0, i], bmat[1, i], bmat[2, i], h,
@@ -66,6 +69,10 @@ def build(F, threads: int, separation):
             corr[i] = 0
         else:
             fs[i] = 0
+        if corr[i] == 1:
+            weight[i] = eq.correction_weight(det_a[i], t_det, width)
+        else:
+            weight[i] = ZERO
 
     @cuda.jit
     def wall_pressure(x, z, kind, include, mass, rho, nbr, count, lx, lz, px, pz, nrm,

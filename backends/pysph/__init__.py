@@ -117,11 +117,10 @@ class PySPHBackend(Backend):
         parameters PySPH's schemes have no counterpart for (density diffusion,
         shifting, ...) away from its default: the run would not be what it asks."""
         super().check(spec)
-        from backends.sph.capabilities import refuse_fs_blend, refuse_shift_density
+        from backends.sph.capabilities import refuse_shift_density
         from harness.errors import CapabilityError
 
         refuse_shift_density(self.name, spec)
-        refuse_fs_blend(self.name, spec)
 
         from .schemes import NOT_APPLIED, set_away
 

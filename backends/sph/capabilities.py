@@ -24,11 +24,3 @@ def refuse_shift_density(backend: str, spec) -> None:
             f"backend '{backend}' has no shift_density (the numba and numba_parallel "
             "backends have it): leave shift_density=false or use --backend numba")
 
-
-def refuse_fs_blend(backend: str, spec) -> None:
-    """``fs_blend`` (the continuous switch of the operators at the free surface) is built
-    in the numba backends only."""
-    if spec.scheme_params.get("fs_blend", 0.0) > 0.0:
-        raise CapabilityError(
-            f"backend '{backend}' has no fs_blend (the numba and numba_parallel backends "
-            "have it): leave fs_blend=0 or use --backend numba")
