@@ -60,10 +60,11 @@ def _forces(sim, kernels, weight, corr=None, blending=True, specialised=False):
     return out
 
 
-@pytest.mark.parametrize("parallel", [False, True])
 @pytest.mark.parametrize("specialised", [False, True])
-def test_a_blended_particle_gets_the_weighted_forces_of_both_operators(parallel, specialised):
-    k = flavours.parallel_kernels() if parallel else flavours.reference_kernels()
+def test_a_blended_particle_gets_the_weighted_forces_of_both_operators(specialised):
+    # the reference flavour: numba_parallel compiles the same source (compile.py), and
+    # its parallel build costs ~30-70 s here, too much for the default suite
+    k = flavours.reference_kernels()
     sim = _flume(0.1)
     n = sim.x.size
     on = np.flatnonzero(sim.corr == 1)
