@@ -50,13 +50,12 @@ CASES = {
 #: to land on the sample at t = 1 ms, so the run ends with two probe samples.
 WAVEMAKER = {
     "wm_standard_f64": ("SS", 3, "float64", ()),
-    "wm_corrected_f64": ("case4", 3, "float64", ()),
+    # the continuous switch over a band so wide that every unflagged fluid particle of
+    # the tiny flume is blended (at the default 0.1 few or none are)
+    "wm_corrected_f64": ("case4", 3, "float64", (), {"fs_blend": 0.5}),
     "wm_standard_f32": ("SS", 3, "float32", ()),
     "wm_corrected_f32": ("case4", 3, "float32", ()),
     "wm_outside_f64": ("SS", 2, "float64", (7, 3)),
-    # the continuous switch over a band so wide that every unflagged fluid particle of
-    # the tiny flume is blended (at the default 0.1 few or none are)
-    "wm_blend_f64": ("case4", 3, "float64", (), {"fs_blend": 0.5}),
 }
 WM_PARAMS = {"flume_length": 1.0, "probe_x": 0.5, "ramp_periods": 0.0}
 

@@ -72,7 +72,7 @@ TOL_F32_P = 3e-4
 TOL_F32_VELOCITY = 1e-5
 TOL_F32_ETA = 1e-6
 #: wavemaker runs of tests/cuda_sim_driver.py, one subprocess per group
-WM_GROUPS = (("wm_standard_f64", "wm_outside_f64"), ("wm_corrected_f64", "wm_blend_f64"),
+WM_GROUPS = (("wm_standard_f64", "wm_outside_f64"), ("wm_corrected_f64",),
              ("wm_standard_f32",), ("wm_corrected_f32",))
 
 
@@ -209,15 +209,12 @@ def test_wavemaker_float64_agrees_with_reference(scheme):
 
 @needs_numba_cuda
 def test_wavemaker_blended_operators_agree_with_reference():
-    """The continuous switch (fs_blend) over a band that holds every unflagged fluid
-    particle of the tiny flume: the device's blend is the reference's."""
-    res = wm_result("wm_blend_f64")
+    """The corrected run above has the continuous switch (fs_blend) over a band that holds
+    every unflagged fluid particle of the tiny flume, so the device's blend is held to the
+    reference's there; and the band changed the run (else that agreement says nothing
+    about it): the reference's velocities with and without it differ beyond round-off."""
+    res = wm_result("wm_corrected_f64")
     assert res["attrs"]["status"] == "ok", res["attrs"]["reason"]
-    assert res["attrs"]["steps"] == res["ref_attrs"]["steps"] == 3
-    for field, d in res["diff"].items():
-        assert d <= TOL_F64, f"blend: {field} differs by {d:.3g}"
-    # and the band changed the run (else the comparison above tests nothing new): the
-    # reference's velocities with and without it differ far beyond round-off
     assert res["extra_vs_plain"] > 1e-6
 
 
