@@ -128,8 +128,6 @@ def build(F, separation):
             g_i = (ZERO, ZERO, ZERO)
             grad_i = (ZERO, ZERO, ZERO, ZERO)
         acc = (ZERO, ZERO, ZERO, ZERO, ZERO)
-        acc_s = (ZERO, ZERO, ZERO, ZERO, ZERO)
-        both = blending and c_i and weight[i] < F(1.0)
         for k in range(count[i]):
             j = nbr[k, i]
             fluid_j = kind[j] == FLUID
@@ -139,10 +137,19 @@ def build(F, separation):
             f = eq.kernel_f(kernel, math.sqrt(dx * dx + dz * dz), h)
             other = (mass[j], vol[j], rho[j], p[j], u[j], w[j], fluid_j)
             acc = eq.interaction_add(acc, c_i, own, b_i, other, dx, dz, f, prm, g_i, grad_i)
-            if both:
+        if blending and c_i and weight[i] < F(1.0):
+            # the band of the continuous switch: the pairs again, standard operators
+            acc_s = (ZERO, ZERO, ZERO, ZERO, ZERO)
+            for k in range(count[i]):
+                j = nbr[k, i]
+                fluid_j = kind[j] == FLUID
+                if not eq.interacts(fluid_i, fluid_j, include[j] != 0):
+                    continue
+                dx, dz = separation(xi, zi, x[j], z[j], lx, lz, px, pz)
+                f = eq.kernel_f(kernel, math.sqrt(dx * dx + dz * dz), h)
+                other = (mass[j], vol[j], rho[j], p[j], u[j], w[j], fluid_j)
                 acc_s = eq.interaction_add(acc_s, False, own, b_i, other, dx, dz, f, prm,
                                            g_i, grad_i)
-        if both:
             acc = eq.blend_sums(acc, acc_s, weight[i])
         ax[i], az[i], rate, mu_out[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
         drho[i] = ZERO if (hold_bound and not fluid_i) else rate

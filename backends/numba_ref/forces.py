@@ -76,7 +76,10 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
     free surface). ``blend`` = (on, weight): with ``on`` (``fs_blend``), a particle on
     the corrected operators with weight[i] < 1 adds up its pairs with both operators
     and takes weight[i] of the corrected sums and the rest of the standard ones
-    (:func:`backends.sph.pairs.blend_sums`).
+    (:func:`backends.sph.pairs.blend_sums`): such a particle goes over its pairs a
+    second time with the standard operators, after the pass every particle makes, which
+    is the same loop as without the blend (accumulating both in one pass made the loop
+    ~14 % slower for every particle, in an in-process comparison at dp 0.04).
     """
     mass, volume, rho, u, w, p = fields
     blending, weight = blend
@@ -95,8 +98,6 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
         g_i = (lap_g[i, 0], lap_g[i, 1], lap_g[i, 2])
         grad_i = (dudx[i], dudz[i], dwdx[i], dwdz[i])
         acc = (0.0, 0.0, 0.0, 0.0, 0.0)
-        both = blending and c_i and weight[i] < 1.0
-        acc_s = (0.0, 0.0, 0.0, 0.0, 0.0)
         for k in range(entries[i]):
             j, dx, dz, f, near = _pair(i, k, stored, pairs, table, x, z, r2max, c_f)
             if not near:
@@ -107,10 +108,20 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
             other = (mass[j], volume[j], rho[j], p[j], u[j], w[j], fluid_j)
             acc = eq.interaction_add(acc, c_i, own, b_i, other, dx, dz, f, prm, g_i,
                                      grad_i)
-            if both:
+        if blending and c_i and weight[i] < 1.0:
+            # the band of the continuous switch (a few particles): the same pairs again
+            # with the standard operators, then the weighted mix
+            acc_s = (0.0, 0.0, 0.0, 0.0, 0.0)
+            for k in range(entries[i]):
+                j, dx, dz, f, near = _pair(i, k, stored, pairs, table, x, z, r2max, c_f)
+                if not near:
+                    continue
+                fluid_j = kind[j] == ids.FLUID
+                if not eq.interacts(fluid_i, fluid_j, include[j] != 0):
+                    continue
+                other = (mass[j], volume[j], rho[j], p[j], u[j], w[j], fluid_j)
                 acc_s = eq.interaction_add(acc_s, False, own, b_i, other, dx, dz, f, prm,
                                            g_i, grad_i)
-        if both:
             acc = eq.blend_sums(acc, acc_s, weight[i])
         ax[i], az[i], drho[i], mu_i[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
     return np.max(mu_i) if n > 0 else 0.0
