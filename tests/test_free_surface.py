@@ -56,9 +56,10 @@ def test_the_default_rule_is_the_determinant_criterion_alone():
         sp = make_spec("wavemaker", "auto", variant=name).scheme_params
         assert sp["fs_kernel_sum"] == sp["fs_grad_sum"] == sp["fs_norm_b"] == 0.0
         assert sp["wall_guard"] == "kinematic"
+        assert sp["fs_blend"] == 0.1  # the continuous switch of step 7
     sp = make_spec("wavemaker", "auto", variant="case4_eq19").scheme_params
-    assert (sp["fs_kernel_sum"], sp["fs_grad_sum"], sp["fs_norm_b"], sp["wall_guard"]) == \
-        (0.95, 0.13, 2.0, "none")
+    assert (sp["fs_kernel_sum"], sp["fs_grad_sum"], sp["fs_norm_b"], sp["wall_guard"],
+            sp["fs_blend"]) == (0.95, 0.13, 2.0, "none", 0.0)  # literal: the plain switch
 
 
 @pytest.mark.parametrize("disorder,seed", [(0.0, 0), (0.1, 7), (0.2, 7), (0.2, 11)])
