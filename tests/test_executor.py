@@ -285,8 +285,11 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
     t_end = 1.0
     run_many([(spec(16), "numba")], tmp_path / "warm")  # the kernels in numba's disk cache
     out = tmp_path / "sweep"
+    # the generic loops (specialise=off): runs this large would otherwise compile their
+    # specialised loops in each worker (~7 s: numba's disk cache does not find them again
+    # in a new process), and a worker still compiling at the signal has nothing to save
     argv = ["verify", "taylor_green", "--nx", "80,84", "--t-end", str(t_end),
-            "--out", str(out), "--quiet"]
+            "--set", "specialise=off", "--out", str(out), "--quiet"]
     proc = subprocess.Popen([sys.executable, "-m", "harness.cli", *argv, "--jobs", "2"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             env={**os.environ, "NUMBA_NUM_THREADS": "1"},
@@ -318,7 +321,7 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
     for c in ckpts:
         with xr.open_dataset(c) as ds:
             saved[round(float(ds.attrs["t"]), 12)] = int(ds.attrs["steps"])
-    assert all(0.0 < t < t_end for t in saved)
+    assert all(0.0 < t < t_end for t in saved), saved
     assert main(argv + ["--json"]) == 0
     for f in run_files(out):
         if f.name.startswith("study_"):
