@@ -58,11 +58,35 @@ def _shared_source_hash() -> str:
     return h.hexdigest()
 
 
+def _stable_closure_hash(py_func) -> str | None:
+    """sha256 of ``py_func``'s closure with every numba dispatcher in it replaced by its
+    function's module and qualified name. numba keys a closure's cache entry on the
+    pickled cell contents, and a pickled dispatcher differs from process to process, so
+    a specialised loop (a closure over the inline body, :meth:`Kernels.specialised`)
+    was never found again in a new process and was compiled in every one. The body's
+    source is in the same module as the loop, whose file numba's index already stamps."""
+    from numba.core.dispatcher import Dispatcher
+    from numba.core.serialize import dumps
+
+    if py_func.__closure__ is None:
+        return None
+    cvars = tuple(("dispatcher", c.cell_contents.py_func.__module__,
+                   c.cell_contents.py_func.__qualname__)
+                  if isinstance(c.cell_contents, Dispatcher) else c.cell_contents
+                  for c in py_func.__closure__)
+    return hashlib.sha256(dumps(cvars)).hexdigest()
+
+
 class _SharedSourceCache(FunctionCache):
-    """numba's on-disk function cache, its index key extended by :func:`_shared_source_hash`."""
+    """numba's on-disk function cache, its index key extended by :func:`_shared_source_hash`
+    and, for a closure, its cells hashed stably (:func:`_stable_closure_hash`)."""
 
     def _index_key(self, sig, codegen):
-        return (*super()._index_key(sig, codegen), _shared_source_hash())
+        key = super()._index_key(sig, codegen)
+        stable = _stable_closure_hash(self._py_func)
+        if stable is not None:  # (sig, magic, (code hash, closure hash)): a stable closure hash
+            key = (key[0], key[1], (key[2][0], stable))
+        return (*key, _shared_source_hash())
 
 
 def cached(**options):
