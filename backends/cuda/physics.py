@@ -127,19 +127,14 @@ def build(F, separation):
         else:
             g_i = (ZERO, ZERO, ZERO)
             grad_i = (ZERO, ZERO, ZERO, ZERO)
+        # one pass over the pairs, or two for a particle in the band of the continuous
+        # switch: the corrected operators, then the standard ones, weighted after
+        both = blending and c_i and weight[i] < F(1.0)
         acc = (ZERO, ZERO, ZERO, ZERO, ZERO)
-        for k in range(count[i]):
-            j = nbr[k, i]
-            fluid_j = kind[j] == FLUID
-            if not eq.interacts(fluid_i, fluid_j, include[j] != 0):
-                continue
-            dx, dz = separation(xi, zi, x[j], z[j], lx, lz, px, pz)
-            f = eq.kernel_f(kernel, math.sqrt(dx * dx + dz * dz), h)
-            other = (mass[j], vol[j], rho[j], p[j], u[j], w[j], fluid_j)
-            acc = eq.interaction_add(acc, c_i, own, b_i, other, dx, dz, f, prm, g_i, grad_i)
-        if blending and c_i and weight[i] < F(1.0):
-            # the band of the continuous switch: the pairs again, standard operators
-            acc_s = (ZERO, ZERO, ZERO, ZERO, ZERO)
+        acc_s = (ZERO, ZERO, ZERO, ZERO, ZERO)
+        for second in range(2 if both else 1):
+            c = c_i and second == 0
+            sums = (ZERO, ZERO, ZERO, ZERO, ZERO)
             for k in range(count[i]):
                 j = nbr[k, i]
                 fluid_j = kind[j] == FLUID
@@ -148,8 +143,13 @@ def build(F, separation):
                 dx, dz = separation(xi, zi, x[j], z[j], lx, lz, px, pz)
                 f = eq.kernel_f(kernel, math.sqrt(dx * dx + dz * dz), h)
                 other = (mass[j], vol[j], rho[j], p[j], u[j], w[j], fluid_j)
-                acc_s = eq.interaction_add(acc_s, False, own, b_i, other, dx, dz, f, prm,
-                                           g_i, grad_i)
+                sums = eq.interaction_add(sums, c, own, b_i, other, dx, dz, f, prm, g_i,
+                                          grad_i)
+            if second == 0:
+                acc = sums
+            else:
+                acc_s = sums
+        if both:
             acc = eq.blend_sums(acc, acc_s, weight[i])
         ax[i], az[i], rate, mu_out[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
         drho[i] = ZERO if (hold_bound and not fluid_i) else rate

@@ -74,12 +74,12 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
     du/dx, du/dz, dw/dx, dw/dz) for the consistent Laplacian. With ``corrected``,
     particle i takes the corrected operators where corr[i] = 1 (B_i formed, not at the
     free surface). ``blend`` = (on, weight): with ``on`` (``fs_blend``), a particle on
-    the corrected operators with weight[i] < 1 adds up its pairs with both operators
-    and takes weight[i] of the corrected sums and the rest of the standard ones
-    (:func:`backends.sph.pairs.blend_sums`): such a particle goes over its pairs a
-    second time with the standard operators, after the pass every particle makes, which
-    is the same loop as without the blend (accumulating both in one pass made the loop
-    ~14 % slower for every particle, in an in-process comparison at dp 0.04).
+    the corrected operators with weight[i] < 1 goes over its pairs a second time with
+    the standard operators and takes weight[i] of the corrected sums and the rest of the
+    standard ones (:func:`backends.sph.pairs.blend_sums`); every other particle makes
+    the one pass it makes without the blend (accumulating both operators in that one
+    pass made the loop ~14 % slower for every particle, in an in-process comparison at
+    dp 0.04).
     """
     mass, volume, rho, u, w, p = fields
     blending, weight = blend
@@ -97,21 +97,14 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
         b_i = (bmat[i, 0, 0], bmat[i, 0, 1], bmat[i, 1, 1])
         g_i = (lap_g[i, 0], lap_g[i, 1], lap_g[i, 2])
         grad_i = (dudx[i], dudz[i], dwdx[i], dwdz[i])
+        # one pass over the pairs, or two for a particle in the band of the continuous
+        # switch: the corrected operators, then the standard ones, weighted after
+        both = blending and c_i and weight[i] < 1.0
         acc = (0.0, 0.0, 0.0, 0.0, 0.0)
-        for k in range(entries[i]):
-            j, dx, dz, f, near = _pair(i, k, stored, pairs, table, x, z, r2max, c_f)
-            if not near:
-                continue
-            fluid_j = kind[j] == ids.FLUID
-            if not eq.interacts(fluid_i, fluid_j, include[j] != 0):
-                continue
-            other = (mass[j], volume[j], rho[j], p[j], u[j], w[j], fluid_j)
-            acc = eq.interaction_add(acc, c_i, own, b_i, other, dx, dz, f, prm, g_i,
-                                     grad_i)
-        if blending and c_i and weight[i] < 1.0:
-            # the band of the continuous switch (a few particles): the same pairs again
-            # with the standard operators, then the weighted mix
-            acc_s = (0.0, 0.0, 0.0, 0.0, 0.0)
+        acc_s = (0.0, 0.0, 0.0, 0.0, 0.0)
+        for second in range(2 if both else 1):
+            c = c_i and second == 0
+            sums = (0.0, 0.0, 0.0, 0.0, 0.0)
             for k in range(entries[i]):
                 j, dx, dz, f, near = _pair(i, k, stored, pairs, table, x, z, r2max, c_f)
                 if not near:
@@ -120,8 +113,13 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
                 if not eq.interacts(fluid_i, fluid_j, include[j] != 0):
                     continue
                 other = (mass[j], volume[j], rho[j], p[j], u[j], w[j], fluid_j)
-                acc_s = eq.interaction_add(acc_s, False, own, b_i, other, dx, dz, f, prm,
-                                           g_i, grad_i)
+                sums = eq.interaction_add(sums, c, own, b_i, other, dx, dz, f, prm, g_i,
+                                          grad_i)
+            if second == 0:
+                acc = sums
+            else:
+                acc_s = sums
+        if both:
             acc = eq.blend_sums(acc, acc_s, weight[i])
         ax[i], az[i], drho[i], mu_i[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
     return np.max(mu_i) if n > 0 else 0.0

@@ -23,4 +23,3 @@ def refuse_shift_density(backend: str, spec) -> None:
         raise CapabilityError(
             f"backend '{backend}' has no shift_density (the numba and numba_parallel "
             "backends have it): leave shift_density=false or use --backend numba")
-
