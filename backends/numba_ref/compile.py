@@ -4,8 +4,8 @@ Each hot function of this package is written once, with its outer loop over
 particles as ``numba.prange`` and no write to another particle's entry (gather
 only), so its iterations are independent. :func:`hot` compiles it for the
 reference, ``njit`` with the on-disk cache (:func:`cached`): without ``parallel=True``
-numba treats ``prange`` exactly as ``range``, so the reference stays one thread, readable and bit-for-bit
-what a ``range`` loop gives. It also records the source, so that
+numba treats ``prange`` exactly as ``range``, so the reference stays one thread,
+readable and bit-for-bit what a ``range`` loop gives. It also records the source, so that
 :func:`parallel_kernels` can compile the very same function with
 ``parallel=True`` for the multi-threaded backend
 (``backends.numba_parallel``): the equations exist once.
