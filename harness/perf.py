@@ -53,7 +53,8 @@ step of every scheme here, so the run ends by its step count, not by its end tim
 backend that did not honour ``max_steps`` would still end within that short simulated
 time, and its throughput is from the steps it reports. The ``dualsphysics`` backend
 passes ``max_steps`` to the solver as ``-nsteps:N``, and the short end time keeps its
-motion file and its PART files (every t_end / 50 = steps x dt_bound, so none inside the timed steps) small.
+motion file and its PART files (every t_end / 50 = steps x dt_bound, so none inside the
+timed steps) small.
 
 Before the timed runs each backend, thread count and scheme runs two steps at the
 smallest size (numba compiles or loads its cache then). ``--repeat R`` keeps the
