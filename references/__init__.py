@@ -2,11 +2,14 @@
 
 - :mod:`.dispersion`: linear dispersion relation omega^2 = g k tanh(k d).
 - :mod:`.stokes`: second-order Stokes wave in finite depth.
+- :mod:`.longwave`: the mean flow (free long wave, return current) a wave train
+  started in a closed flume carries.
 - :mod:`.piston`: Biesel / Madsen (1971) piston wavemaker law with start-up ramp.
 - :mod:`.taylor_green`: 2-D periodic Taylor-Green vortex.
 """
 
 from .dispersion import angular_frequency, wavelength, wavenumber
+from .longwave import StartupLongWave, startup_long_wave
 from .piston import (
     biesel_ratio,
     madsen_second_harmonic_amplitude,
@@ -26,6 +29,8 @@ __all__ = [
     "angular_frequency",
     "wavelength",
     "wavenumber",
+    "StartupLongWave",
+    "startup_long_wave",
     "biesel_ratio",
     "madsen_second_harmonic_amplitude",
     "paddle_acceleration",

@@ -93,6 +93,7 @@ import xarray as xr
 
 from references import StokesWave2, paddle_amplitudes, stroke, validity, wavenumber
 from references.stokes import MICHE_COEFFICIENT
+from references.longwave import startup_long_wave
 
 from ..errors import SpecError
 from ..params import Param, table
@@ -319,6 +320,8 @@ class WavemakerCase(Case):
         damping = (DampingZone(x0=length - ld, x1=length, lam=p["damping_lambda"])
                    if p["damping_lambda"] > 0.0 else None)
         val = validity(p["wave_height"], wl, d)
+        lw = startup_long_wave(p["wave_height"], p["period"], d, g, rho0)
+        lw_return = lw.return_time(p["probe_x"], length, 0.5 * motion.ramp_time)
         domain = Domain(xmin=float(xb.min()) - dx, xmax=float(xw.max()) + dx,
                         zmin=float(zb.min()) - dz, zmax=2.0 * top)
         attrs = {
@@ -338,6 +341,13 @@ class WavemakerCase(Case):
             "ramp_time": motion.ramp_time,
             "group_velocity": cg,
             "ramp_end_at_probe": motion.ramp_time + p["probe_x"] / cg,
+            # the free long wave the train's start sheds, back from the far wall
+            # (references.longwave; docs/wavemaker-window.md)
+            "long_wave_u": lw.free_u,
+            "return_current": lw.return_current,
+            "long_wave_return_at_probe": lw_return,
+            "window_has_long_wave_return": int(p["window_start"] <= lw_return
+                                               <= p["window_end"]),
             "damping_x0": length - ld if damping else math.nan,
             "damping_x1": length if damping else math.nan,
             "damping_form": "DualSPHysics: v *= max(0, 1 - dt lam ((x - x0)/(x1 - x0))^2)",
