@@ -33,12 +33,14 @@ train the mean velocity steps by -u_a when it arrives, at about
     t_return = t_0 + (2 L - x_p) / c0,
 
 t_0 the middle of the piston's start-up ramp (the long wave is launched as the
-amplitude builds). With L = 15.5 m, x_p = 6 m and the one-period ramp of 2 s that is
-10.8 s, inside the paper's error window of 5-15 s: none of this flow is in the Stokes
-reference, and no solver that converges to the flow in the flume converges to it
-(``docs/wavemaker-window.md`` measures it). The damping zone does not stop the long
-wave: it damps the velocity by at most dt lambda per step over its length (lambda 10/s),
-far less than what would hold a wave of several seconds' period.
+amplitude builds). A damping zone that relaxes the velocity towards zero (eq. (21))
+reflects part of it earlier, from the zone's start x_d: t_0 + (2 x_d - x_p) / c0
+(:meth:`StartupLongWave.return_time` with either distance). With L = 15.5 m, x_d = 11 m,
+x_p = 6 m and the one-period ramp of 2 s these are 10.8 s and 7.3 s, both inside the
+paper's error window of 5-15 s. None of this flow is in the Stokes reference, and a
+solver that converges to the flow in the flume does not converge to it
+(``docs/wavemaker-window.md`` measures it: the wave's velocity is ~0.17 m/s at the
+probe, so each 0.01 m/s of mean flow is ~6 % of L1(u)).
 
 All in SI units; pure numpy, no I/O.
 """
@@ -79,7 +81,8 @@ class StartupLongWave:
         return t0 + x / self.long_wave_speed, t0 + x / self.group_velocity
 
     def return_time(self, x: float, length: float, t0: float) -> float:
-        """When the free wave, reflected by the far wall at ``length``, reaches x."""
+        """When the free wave launched at t0, reflected at ``length`` from the piston (the
+        far wall, or the start of a damping zone), reaches x."""
         return t0 + (2.0 * length - x) / self.long_wave_speed
 
 

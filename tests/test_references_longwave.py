@@ -58,8 +58,9 @@ def test_bad_input_named():
 
 
 def test_wavemaker_records_when_the_long_wave_returns():
-    """The case's run attributes give the return of the start-up long wave at the probe,
-    and whether it falls inside the norm's window; a longer flume moves it out."""
+    """The case's run attributes give the returns of the start-up long wave at the probe
+    (from the far wall and from the damping zone's start) and whether one falls inside
+    the norm's window; a longer flume without damping zone has none there."""
     case = get_case("wavemaker")
     pb = case.build(make_spec("wavemaker", "corrected", dp=0.1, t_end=0.01))
     a = pb.attrs
@@ -69,7 +70,13 @@ def test_wavemaker_records_when_the_long_wave_returns():
     assert 10.5 < expect < 11.0
     assert a["window_has_long_wave_return"] == 1
     assert a["return_current"] == pytest.approx(lw.return_current, rel=1e-12)
+    zone = a["damping_x0"]
+    assert a["long_wave_zone_return_at_probe"] == pytest.approx(
+        1.0 + (2 * zone - 6.0) / lw.long_wave_speed, rel=1e-12)
+    assert 7.0 < a["long_wave_zone_return_at_probe"] < 7.5
+    # a 22 m flume without damping zone: the wall's reflection comes after the window
     long = case.build(make_spec("wavemaker", "corrected", dp=0.1, t_end=0.01,
-                                overrides={"flume_length": 22.0}))
+                                overrides={"flume_length": 22.0, "damping_lambda": 0.0}))
     assert long.attrs["long_wave_return_at_probe"] > 15.0
+    assert math.isnan(long.attrs["long_wave_zone_return_at_probe"])
     assert long.attrs["window_has_long_wave_return"] == 0

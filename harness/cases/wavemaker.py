@@ -322,6 +322,8 @@ class WavemakerCase(Case):
         val = validity(p["wave_height"], wl, d)
         lw = startup_long_wave(p["wave_height"], p["period"], d, g, rho0)
         lw_return = lw.return_time(p["probe_x"], length, 0.5 * motion.ramp_time)
+        lw_zone = (lw.return_time(p["probe_x"], length - ld, 0.5 * motion.ramp_time)
+                   if damping else math.nan)
         domain = Domain(xmin=float(xb.min()) - dx, xmax=float(xw.max()) + dx,
                         zmin=float(zb.min()) - dz, zmax=2.0 * top)
         attrs = {
@@ -346,8 +348,10 @@ class WavemakerCase(Case):
             "long_wave_u": lw.free_u,
             "return_current": lw.return_current,
             "long_wave_return_at_probe": lw_return,
-            "window_has_long_wave_return": int(p["window_start"] <= lw_return
-                                               <= p["window_end"]),
+            "long_wave_zone_return_at_probe": lw_zone,
+            "window_has_long_wave_return": int(
+                any(p["window_start"] <= t <= p["window_end"] for t in (lw_return, lw_zone)
+                    if math.isfinite(t))),
             "damping_x0": length - ld if damping else math.nan,
             "damping_x1": length if damping else math.nan,
             "damping_form": "DualSPHysics: v *= max(0, 1 - dt lam ((x - x0)/(x1 - x0))^2)",
