@@ -52,9 +52,10 @@ FIELDS = ("x", "z", "u", "w", "rho")
 #: per-particle state beyond the fields that a backend may hand a checkpoint
 #: (``extra_fields()`` of :class:`backends.driver.TimeLoop`): the free-surface flags,
 #: which their hysteresis (scheme parameter ``fs_det_release``) carries from one force
-#: evaluation to the next; absent from a finished run file, so a run resumed from one
-#: detects the free surface afresh at its first evaluation
-EXTRA_FIELDS = ("free_surface",)
+#: evaluation to the next, and the damping zone's period means of u and w
+#: (``damping_form = wave``); absent from a finished run file, so a run resumed from one
+#: detects the free surface afresh at its first evaluation and starts its means at zero
+EXTRA_FIELDS = ("free_surface", "damping_u_mean", "damping_w_mean")
 SNAPSHOT_FIELDS = ("x", "z", "u", "w", "p", "rho")
 PROBE_FIELDS = ("probe_u", "probe_w", "probe_eta", "probe_flag")
 #: spec fields that may differ between a run and the run it resumes: how long it

@@ -113,6 +113,8 @@ class DampingZone:
     x0: float
     x1: float
     lam: float
+    #: the wave period, for ``damping_form = wave`` (the period mean it damps about)
+    period: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -74,6 +74,12 @@ _COMMON = (
           "eq. (17) (on the flume the particles spread apart unseen by their density "
           "with either form: docs/wavemaker-window.md); the standard scheme takes eq. (8) "
           "either way", kind="choice", choices=("scheme", "standard")),
+    Param("damping_form", "velocity", "", "what the wavemaker's damping zone damps: "
+          "'velocity' the whole velocity (eq. (21), DualSPHysics), which also reflects the "
+          "long wave the start-up sheds back to the probe; 'wave' only the part of each "
+          "fluid particle's velocity about its running mean over one wave period, so a "
+          "slow flow passes the zone (not in the paper; numba backends only; "
+          "docs/wavemaker-window.md)", kind="choice", choices=("velocity", "wave")),
     # -- how a backend executes the scheme (see EXECUTION_DEFAULTS)
     Param("max_steps", 0, "1", "stop after this many time steps, with a snapshot of the "
           "state reached (0: run to t_end)", kind="int", lo=0, hi=10**9),
@@ -108,7 +114,7 @@ _COMMON = (
 EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
                       "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none",
                       "continuity_form": "scheme", "shift_density": False,
-                      "specialise": "auto", "fs_blend": 0.0}
+                      "specialise": "auto", "fs_blend": 0.0, "damping_form": "velocity"}
 
 # Eq. (19)'s free-surface criteria (docs/free-surface.md has the measurements).
 # Readings: "det(B_i) <= 0.65" is det of the moment matrix A_i = B_i^-1 (det(B_i) itself

@@ -30,7 +30,8 @@ from importlib.metadata import PackageNotFoundError, version
 
 import xarray as xr
 
-from backends.sph.capabilities import refuse_shift_density, refuse_standard_shifting
+from backends.sph.capabilities import (refuse_damping_wave, refuse_shift_density,
+                                        refuse_standard_shifting)
 from harness.registry import Backend, Capabilities
 
 from .device import simulator_requested, status
@@ -73,6 +74,7 @@ class CudaBackend(Backend):
         super().check(spec)
         refuse_standard_shifting(self.name, spec)
         refuse_shift_density(self.name, spec)
+        refuse_damping_wave(self.name, spec)
 
     def precision_of(self, spec) -> str:
         params = getattr(spec, "scheme_params", None) or {}

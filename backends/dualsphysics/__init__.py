@@ -117,11 +117,12 @@ class DualSPHysicsBackend(Backend):
     # -- the contract ---------------------------------------------------------------
     def check(self, spec) -> None:
         super().check(spec)
-        from backends.sph.capabilities import refuse_shift_density
+        from backends.sph.capabilities import refuse_damping_wave, refuse_shift_density
 
         from .case_xml import scheme_settings
 
         refuse_shift_density(self.name, spec)
+        refuse_damping_wave(self.name, spec)
 
         opts = self.run_options(spec)
         if opts.gpu_id >= 0 and opts.device != "gpu":

@@ -138,6 +138,23 @@ def damp(dt, x, u, w, kind, x0, x1, lam):
         w[i] *= f
 
 
+@hot(serial=True)
+def damp_wave(dt, x, u, w, kind, x0, x1, lam, period, u_mean, w_mean):
+    """``damping_form = wave``: every fluid particle's period mean of u, w is updated
+    (:func:`backends.sph.equations.period_mean_update`), then in the zone only the part
+    about that mean is damped by eq. (21)'s factor (``damping_wave_part``)."""
+    span = x1 - x0
+    rate = min(dt, period)
+    for i in prange(x.size):
+        if kind[i] != FLUID:
+            continue
+        u_mean[i] = eq.period_mean_update(u_mean[i], u[i], rate, period)
+        w_mean[i] = eq.period_mean_update(w_mean[i], w[i], rate, period)
+        f = eq.damping_factor(dt, x[i], x0, span, lam)
+        u[i] = eq.damping_wave_part(u[i], u_mean[i], f)
+        w[i] = eq.damping_wave_part(w[i], w_mean[i], f)
+
+
 #: bits of :func:`first_layer`'s code: the particle is in its wall's first layer along
 #: its normal (the face the guard pushes onto), and in the top row of a wall column
 #: whose normal is not vertical (the piston's top, the far wall's top)

@@ -191,6 +191,15 @@ class Simulation(TimeLoop):
             self.piston_x0 = self.x[self.piston_mask] - self.piston.position(0.0)
             self.u[self.piston_mask] = self.piston.velocity(0.0)
             self.w[self.piston_mask] = 0.0
+        #: ``damping_form = wave``: the zone damps each particle's velocity about its
+        #: running period mean (these, state carried by a checkpoint)
+        self.damping_wave = (problem.damping is not None
+                             and sp.get("damping_form", "velocity") == "wave")
+        if self.damping_wave:
+            if not problem.damping.period > 0.0:
+                raise ValueError("damping_form=wave needs the damping zone's wave period")
+            self.damp_u_mean = np.zeros(n, dtype)
+            self.damp_w_mean = np.zeros(n, dtype)
         self.wall_eq18 = self.corrected and self.has_bound
         self.detect_fs = self.corrected and problem.free_surface
         self.fs = np.zeros(n, np.uint8)
@@ -378,7 +387,12 @@ class Simulation(TimeLoop):
                 self.guard_walls(x1, z1, u1, w1)
         if self.pb.damping is not None:
             damping = self.pb.damping
-            self.k.damp(dt, x1, u1, w1, self.kind, damping.x0, damping.x1, damping.lam)
+            if self.damping_wave:
+                self.k.damp_wave(dt, x1, u1, w1, self.kind, damping.x0, damping.x1,
+                                 damping.lam, damping.period, self.damp_u_mean,
+                                 self.damp_w_mean)
+            else:
+                self.k.damp(dt, x1, u1, w1, self.kind, damping.x0, damping.x1, damping.lam)
         self.wrap(x1, z1)
         self.x, self.z, self.u, self.w, self.rho = x1, z1, u1, w1, rho1
         self._stage["next"] = (xn, zn, un, wn, rhon)  # the next step writes into these
@@ -544,13 +558,23 @@ class Simulation(TimeLoop):
         return self.detect_fs and self.sp["fs_det_release"] > self.sp["fs_det_b"]
 
     def extra_fields(self) -> dict[str, np.ndarray]:
-        """The free-surface flags where their hysteresis makes them state."""
-        return {"free_surface": self.in_problem_order(self.fs.astype(float))} \
+        """The free-surface flags where their hysteresis makes them state; the damping
+        zone's period means with ``damping_form = wave``."""
+        out = {"free_surface": self.in_problem_order(self.fs.astype(float))} \
             if self.holds_flags else {}
+        if self.damping_wave:
+            out["damping_u_mean"] = self.in_problem_order(self.damp_u_mean)
+            out["damping_w_mean"] = self.in_problem_order(self.damp_w_mean)
+        return out
 
     def load_extra_fields(self, fields: dict[str, np.ndarray]) -> None:
         if self.holds_flags and "free_surface" in fields:
             self.fs[:] = (np.asarray(fields["free_surface"])[self.index] != 0)
+        if self.damping_wave:
+            for name in ("u", "w"):
+                key = f"damping_{name}_mean"
+                if key in fields:
+                    getattr(self, f"damp_{name}_mean")[:] = np.asarray(fields[key], float)[self.index]
 
     def phase_times(self) -> dict[str, float]:
         return dict(self.times.__dict__)

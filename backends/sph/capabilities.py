@@ -23,3 +23,13 @@ def refuse_shift_density(backend: str, spec) -> None:
         raise CapabilityError(
             f"backend '{backend}' has no shift_density (the numba and numba_parallel "
             "backends have it): leave shift_density=false or use --backend numba")
+
+
+def refuse_damping_wave(backend: str, spec) -> None:
+    """``damping_form = wave`` (the zone damps the waves, not the slow flow) is built in the
+    numba backends only."""
+    if spec.scheme_params.get("damping_form", "velocity") != "velocity":
+        raise CapabilityError(
+            f"backend '{backend}' has no damping_form={spec.scheme_params['damping_form']} "
+            "(the numba and numba_parallel backends have it): leave damping_form=velocity "
+            "or use --backend numba")

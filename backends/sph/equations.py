@@ -457,6 +457,20 @@ def damping_factor(dt, x_i, x0, span, lam):
     return f
 
 
+def period_mean_update(mean, v, dt, period):
+    """The running mean of a particle's velocity over about one wave period, an
+    exponential average: mean + (dt / period) (v - mean) (dt <= period)."""
+    return mean + (dt / period) * (v - mean)
+
+
+def damping_wave_part(v, mean, f):
+    """``damping_form = wave``: the damping factor f of eq. (21) applied to the part of the
+    velocity that oscillates about its period mean only, mean + f (v - mean), so that the
+    zone damps the waves but not a slow flow through it (a long wave, the return
+    current): docs/wavemaker-window.md."""
+    return mean + f * (v - mean)
+
+
 # -- shifting and time integration ------------------------------------------------------
 
 def tangential_part(gx, gz, nx, nz):

@@ -317,7 +317,8 @@ class WavemakerCase(Case):
         wl = 2.0 * math.pi / k
         cg = 0.5 * omega / k * (1.0 + 2.0 * k * d / math.sinh(2.0 * k * d))
         ld = damping_length(p)
-        damping = (DampingZone(x0=length - ld, x1=length, lam=p["damping_lambda"])
+        damping = (DampingZone(x0=length - ld, x1=length, lam=p["damping_lambda"],
+                               period=p["period"])
                    if p["damping_lambda"] > 0.0 else None)
         val = validity(p["wave_height"], wl, d)
         lw = startup_long_wave(p["wave_height"], p["period"], d, g, rho0)
