@@ -355,7 +355,11 @@ class WavemakerCase(Case):
                     if math.isfinite(t))),
             "damping_x0": length - ld if damping else math.nan,
             "damping_x1": length if damping else math.nan,
-            "damping_form": "DualSPHysics: v *= max(0, 1 - dt lam ((x - x0)/(x1 - x0))^2)",
+            "damping_form": (
+                "DualSPHysics: v *= max(0, 1 - dt lam ((x - x0)/(x1 - x0))^2)"
+                if sp.get("damping_form", "velocity") == "velocity" else
+                "about the period mean m (m += dt / T (v - m)): v = m + (v - m) max(0, "
+                "1 - dt lam ((x - x0)/(x1 - x0))^2)"),
             "ursell": val.ursell,
             "ursell_limit": val.limit,
             "ursell_valid": int(val.ursell_ok),
