@@ -33,14 +33,15 @@ train the mean velocity steps by -u_a when it arrives, at about
     t_return = t_0 + (2 L - x_p) / c0,
 
 t_0 the middle of the piston's start-up ramp (the long wave is launched as the
-amplitude builds). A damping zone that relaxes the velocity towards zero (eq. (21))
-reflects part of it earlier, from the zone's start x_d: t_0 + (2 x_d - x_p) / c0
-(:meth:`StartupLongWave.return_time` with either distance). With L = 15.5 m, x_d = 11 m,
-x_p = 6 m and the one-period ramp of 2 s these are 10.8 s and 7.3 s, both inside the
-paper's error window of 5-15 s. None of this flow is in the Stokes reference, and a
-solver that converges to the flow in the flume does not converge to it
-(``docs/wavemaker-window.md`` measures it: the wave's velocity is ~0.17 m/s at the
-probe, so each 0.01 m/s of mean flow is ~6 % of L1(u)).
+amplitude builds). A long wave sent back from the start x_d of a damping zone reaches
+the probe at t_0 + (2 x_d - x_p) / c0 (:meth:`StartupLongWave.return_time` with either
+distance). With L = 15.5 m, x_d = 11 m, x_p = 6 m and the one-period ramp of 2 s these
+are 10.8 s and 7.3 s, both inside the paper's error window of 5-15 s, and the flume's
+mean flow at the probe departs from a longer flume's when the second is due
+(``docs/wavemaker-window.md``; what in the zone sends the flow back is not resolved
+there). None of this flow is in the Stokes reference, and a solver that converges to
+the flow in the flume does not converge to it: the wave's velocity is ~0.17 m/s at the
+probe, so each 0.01 m/s of mean flow is ~6 % of L1(u).
 
 All in SI units; pure numpy, no I/O.
 """
