@@ -99,6 +99,24 @@ def test_the_means_are_state_a_checkpoint_carries():
     assert "damping_u_mean" not in plain.save_state(Record(), 0.0).fields
 
 
+def test_numba_parallel_runs_it_as_the_reference_does():
+    """The means are per-particle arrays: numba_parallel's re-sort by cell must carry them
+    (it permutes every per-particle array of the simulation), else the two part."""
+    from backends.numba_parallel.solver import SortedSimulation
+
+    pb = get_case("wavemaker").build(_tiny())
+    ref = solver.Simulation(pb)
+    par = SortedSimulation(pb, sort_every=3)
+    for _ in range(30):
+        ref.step(1.0)
+        par.step(1.0)
+    assert par.sorts > 1
+    np.testing.assert_allclose(par.in_problem_order(par.u), ref.in_problem_order(ref.u),
+                               rtol=0, atol=1e-10)
+    np.testing.assert_allclose(par.in_problem_order(par.damp_u_mean),
+                               ref.in_problem_order(ref.damp_u_mean), rtol=0, atol=1e-10)
+
+
 def test_the_default_keeps_every_spec_hash():
     a = make_spec("wavemaker", "corrected", dp=0.1, t_end=0.2, variant="case4")
     b = make_spec("wavemaker", "corrected", dp=0.1, t_end=0.2, variant="case4",

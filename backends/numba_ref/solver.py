@@ -572,9 +572,9 @@ class Simulation(TimeLoop):
             self.fs[:] = (np.asarray(fields["free_surface"])[self.index] != 0)
         if self.damping_wave:
             for name in ("u", "w"):
-                key = f"damping_{name}_mean"
-                if key in fields:
-                    getattr(self, f"damp_{name}_mean")[:] = np.asarray(fields[key], float)[self.index]
+                if f"damping_{name}_mean" in fields:
+                    mean = np.asarray(fields[f"damping_{name}_mean"], float)
+                    getattr(self, f"damp_{name}_mean")[:] = mean[self.index]
 
     def phase_times(self) -> dict[str, float]:
         return dict(self.times.__dict__)
