@@ -75,11 +75,11 @@ _COMMON = (
           "with either form: docs/wavemaker-window.md); the standard scheme takes eq. (8) "
           "either way", kind="choice", choices=("scheme", "standard")),
     Param("damping_form", "velocity", "", "what the wavemaker's damping zone damps: "
-          "'velocity' the whole velocity (eq. (21), DualSPHysics), which also reflects the "
-          "long wave the start-up sheds back to the probe; 'wave' only the part of each "
-          "fluid particle's velocity about its running mean over one wave period, so a "
-          "slow flow passes the zone (not in the paper; numba backends only; "
-          "docs/wavemaker-window.md)", kind="choice", choices=("velocity", "wave")),
+          "'velocity' the whole velocity (eq. (21), DualSPHysics), which also stops a slow "
+          "flow through the zone; 'wave' only the part of each fluid particle's velocity "
+          "about its running mean over one wave period, so a slow flow passes the zone "
+          "(not in the paper; on the flume it did not remove the flow the far end sends "
+          "back to the probe; numba backends only; docs/wavemaker-window.md)", kind="choice", choices=("velocity", "wave")),
     # -- how a backend executes the scheme (see EXECUTION_DEFAULTS)
     Param("max_steps", 0, "1", "stop after this many time steps, with a snapshot of the "
           "state reached (0: run to t_end)", kind="int", lo=0, hi=10**9),

@@ -76,11 +76,6 @@ class StartupLongWave:
     return_current: float
     level_behind: float
 
-    def arrival(self, x: float, t0: float) -> tuple[float, float]:
-        """(free wave front, train front) arrival times at distance x from the piston,
-        both launched at t0."""
-        return t0 + x / self.long_wave_speed, t0 + x / self.group_velocity
-
     def return_time(self, x: float, length: float, t0: float) -> float:
         """When the free wave launched at t0, reflected at ``length`` from the piston (the
         far wall, or the start of a damping zone), reaches x."""

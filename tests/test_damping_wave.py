@@ -8,7 +8,6 @@ import pytest
 
 from backends.driver import Record
 from backends.numba_ref import boundaries, solver
-from harness import checkpoint
 from harness.cases import get_case
 from harness.errors import CapabilityError
 from harness.registry import get_backend

@@ -315,13 +315,13 @@ class WavemakerCase(Case):
         mass = rho * dx * dz
 
         wl = 2.0 * math.pi / k
-        cg = 0.5 * omega / k * (1.0 + 2.0 * k * d / math.sinh(2.0 * k * d))
+        lw = startup_long_wave(p["wave_height"], p["period"], d, g, rho0)
+        cg = lw.group_velocity
         ld = damping_length(p)
         damping = (DampingZone(x0=length - ld, x1=length, lam=p["damping_lambda"],
                                period=p["period"])
                    if p["damping_lambda"] > 0.0 else None)
         val = validity(p["wave_height"], wl, d)
-        lw = startup_long_wave(p["wave_height"], p["period"], d, g, rho0)
         lw_return = lw.return_time(p["probe_x"], length, 0.5 * motion.ramp_time)
         lw_zone = (lw.return_time(p["probe_x"], length - ld, 0.5 * motion.ramp_time)
                    if damping else math.nan)
