@@ -298,6 +298,9 @@ def cmd_compare(args) -> int:
         executor.close()
     for line in res.refused:
         print(f"left out: {line}", file=sys.stderr)
+    if res.not_stored:
+        print(f"--cached-only: tabulated the stored runs; not stored yet: "
+              f"{'; '.join(res.not_stored)}", file=sys.stderr)
     print(res.table, file=out)
     print(f"comparison file: {res.path}", file=out)
     print(f"table: {res.markdown}  {res.csv}", file=out)
@@ -315,7 +318,7 @@ def cmd_compare(args) -> int:
             "backends": [str(b) for b in ds["backend"].values],
             "variants": [str(v) for v in ds["variant"].values],
             "dp": [float(d) for d in ds["dp"].values],
-            "refused": res.refused,
+            "refused": res.refused, "not_stored": res.not_stored,
             # a run that did not finish has no norms at t_end (the ones it has are at the
             # last snapshot it reached, e.g. t = 0): null, as in the comparison file
             "runs": [_summary({**({k: math.nan for k in r.norms} if r.status != "ok"

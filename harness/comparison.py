@@ -52,10 +52,10 @@ import xarray as xr
 from . import metrics, registry, storage
 from .atomic import write_text_atomic
 from .cases import get_case
-from .errors import HarnessError, SpecError
-from .executor import run_many
+from .errors import HarnessError, MissingRunsError, SpecError
+from .executor import missing_runs, run_many
 from .provenance import collect
-from .registry import get_backend
+from .registry import canonical_label, get_backend
 from .runner import VARIABLE_META, RunResult, check_window, check_window_for, rescored
 from .schemes import SCHEMES
 from .spec import RunSpec
@@ -71,6 +71,8 @@ __all__ = ["CompareResult", "code_differences", "compare", "comparison_dataset",
 SCHEME_LABELS = ("standard", "corrected")
 #: the status of a point a backend refused in its check (not run, not a failure)
 REFUSED = "refused"
+#: the status of a point ``--cached-only`` found no stored run for (a sweep still going)
+NOT_STORED = "not_stored"
 #: the norms a code-to-code difference is defined for (see :func:`code_differences`)
 CODE_DIFF_NORMS = ("probe_l1_u", "probe_l1_w", "probe_l1_eta", "l1_u", "l1_w", "l1_speed",
                    "l1_p")
@@ -87,6 +89,8 @@ class CompareResult:
     table: str = ""
     #: one line per (backend, variant) left out: "<backend> does not run <variant>: ..."
     refused: list[str] = field(default_factory=list)
+    #: with ``cache="only"``: one line per run not stored yet ("<backend> <variant> dp=...")
+    not_stored: list[str] = field(default_factory=list)
 
 
 def resolve_variants(variants: str | Sequence[str]) -> list[str]:
@@ -270,20 +274,25 @@ def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequenc
                        backends: Sequence[str] | None = None,
                        specs: Mapping[str, Sequence[RunSpec]] | None = None,
                        refused: Mapping[tuple[str, str, int], str] | None = None,
-                       window=None) -> xr.Dataset:
+                       window=None,
+                       not_stored: Mapping[tuple[str, str, int], str] | None = None
+                       ) -> xr.Dataset:
     """The comparison Dataset of finished runs.
 
     With ``backends``: ``runs[(backend, label)]`` is one entry per spec of
     ``specs[label]`` (a :class:`RunResult`, or None where the backend refused it,
     ``refused[(backend, label, i)]`` the reason), and the Dataset is ``backend`` x
     ``variant`` x ``dp`` (with the code-to-code differences when there are two or
-    more backends, over ``window`` or each spec's own). Without (the layout of one
+    more backends, over ``window`` or each spec's own). A point in ``not_stored``
+    (same keys; ``--cached-only`` found no run for it) is None too, with status
+    :data:`NOT_STORED`: the finished part of a sweep still going. Without (the layout of one
     backend before the backend dimension, for callers written for it): ``runs[label]``
     is one finished run per dp, and the Dataset is ``variant`` x ``dp``.
     """
     labels = list(labels)
     legacy = backends is None
     refused = dict(refused or {})
+    not_stored = dict(not_stored or {})
     if legacy:
         codes = [runs[labels[0]][0].backend]
         grid = {(codes[0], lab): list(runs[lab]) for lab in labels}
@@ -309,7 +318,11 @@ def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequenc
     dims = ("backend", "variant", "dp")
 
     def reason_of(c, lab, i):  # i: the index in the sorted order
-        return refused.get((c, lab, order_idx[lab][i]), "")
+        key = (c, lab, order_idx[lab][i])
+        return refused.get(key, not_stored.get(key, ""))
+
+    def left_status(c, lab, i):
+        return NOT_STORED if (c, lab, order_idx[lab][i]) in not_stored else REFUSED
 
     def grid3(fn, missing, dtype=float):
         out = []
@@ -327,8 +340,7 @@ def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequenc
         if f == "nx":
             continue
         data[f] = (dims, grid3(lambda r, f=f: float(r.attrs.get(f, math.nan)), nan))
-    data["status"] = (dims, grid3(lambda r: r.status, lambda c, lab, i: REFUSED,
-                                  object).astype(str))
+    data["status"] = (dims, grid3(lambda r: r.status, left_status, object).astype(str))
     data["reason"] = (dims, grid3(lambda r: r.reason, reason_of, object).astype(str))
     data["run_file"] = (dims, grid3(lambda r: str(r.path or ""), lambda *a: "",
                                     object).astype(str))
@@ -352,7 +364,8 @@ def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequenc
     ds["wall_time"].attrs.update(units="s", long_name="wall time of the run")
     ds["cached"].attrs["long_name"] = "1 when loaded from the run cache instead of run"
     ds["status"].attrs["long_name"] = (f"run status (ok, diverged, failed; {REFUSED}: the "
-                                       "backend's check refused it, not run)")
+                                       f"backend's check refused it, not run; {NOT_STORED}: "
+                                       "not stored yet, tabulated with --cached-only)")
     for n in norm_names:
         if n in VARIABLE_META:
             ds[n].attrs.update(units=VARIABLE_META[n][0], long_name=VARIABLE_META[n][1])
@@ -398,6 +411,7 @@ def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequenc
         "case": spec.case, "backend": ",".join(codes), "backends": ",".join(codes),
         "t_end": spec.t_end, "variants": ",".join(labels), "norms": ",".join(norm_names),
         "scheme_parameters": ",".join(param_names), "refused": "\n".join(lines),
+        "not_stored": "\n".join(not_stored_lines(not_stored, specs)),
         **{f"case_{k}": v for k, v in spec.case_params.items()},
         **collect().as_attrs(),
     })
@@ -407,6 +421,7 @@ def comparison_dataset(labels: Sequence[str], runs: Mapping, norm_names: Sequenc
             ds = ds.drop_vars(n)
         ds.attrs.pop("backends", None)
         ds.attrs.pop("refused", None)
+        ds.attrs.pop("not_stored", None)
         ds.attrs["title"] = f"sph-harness scheme-variant comparison: {spec.case}"
     return ds
 
@@ -465,6 +480,21 @@ def refusal_lines(refused: Mapping[tuple[str, str, int], str],
         if specs is not None and len(items) < len(specs[lab]):
             where = " at dp=" + ",".join(f"{specs[lab][i].dp:g}" for i, _ in sorted(items))
         out.append(f"{c} does not run {lab}{where}: {'; '.join(whys)}")
+    return out
+
+
+def not_stored_lines(not_stored: Mapping[tuple[str, str, int], str],
+                     specs: Mapping[str, Sequence[RunSpec]] | None) -> list[str]:
+    """One line per (backend, variant) with runs ``--cached-only`` did not find:
+    ``"<backend> <variant> at dp=0.03,0.02"``."""
+    by: dict[tuple[str, str], list[int]] = {}
+    for (c, lab, i) in not_stored:
+        by.setdefault((c, lab), []).append(i)
+    out = []
+    for (c, lab), idx in by.items():
+        where = (" at dp=" + ",".join(f"{specs[lab][i].dp:g}" for i in sorted(idx))
+                 if specs is not None else "")
+        out.append(f"{c} {lab}{where}")
     return out
 
 
@@ -609,6 +639,12 @@ def comparison_table(ds: xr.Dataset) -> str:
     if refused:
         lines += ["## Left out (refused by the backend's check; not run, not failures)", ""]
         lines += [f"- {r}" for r in refused] + [""]
+    missing = [x for x in str(ds.attrs.get("not_stored", "")).splitlines() if x.strip()]
+    if missing:
+        n = int((ds["status"].values == NOT_STORED).sum())
+        lines += [f"## Not stored yet ({n} of {ds['status'].size} runs; tabulated with "
+                  "--cached-only, orders over the stored resolutions only)", ""]
+        lines += [f"- {r}" for r in missing] + [""]
     return "\n".join(lines)
 
 
@@ -742,7 +778,8 @@ def finish_comparison(case: str, labels: Sequence[str], runs: Mapping,
                       norm_names: Sequence[str], out=None, plots: bool = True,
                       window=None, *, backends: Sequence[str] | None = None,
                       specs: Mapping[str, Sequence[RunSpec]] | None = None,
-                      refused: Mapping[tuple[str, str, int], str] | None = None
+                      refused: Mapping[tuple[str, str, int], str] | None = None,
+                      not_stored: Mapping[tuple[str, str, int], str] | None = None
                       ) -> CompareResult:
     """Dataset, file, tables and figures of finished runs (used by nightly too);
     ``window`` = (start, end) re-evaluates the probe norms over that window of the
@@ -754,14 +791,15 @@ def finish_comparison(case: str, labels: Sequence[str], runs: Mapping,
     runs = {k: [None if r is None else rescored(r, window) for r in rs]
             for k, rs in runs.items()}
     ds = comparison_dataset(labels, runs, norm_names, backends=backends, specs=specs,
-                            refused=refused, window=window)
+                            refused=refused, window=window, not_stored=not_stored)
     if window is not None:
         ds.attrs["norm_window"] = f"{window[0]:g},{window[1]:g}"
     keys = list(runs) if backends is None else [(c, lab) for c in backends for lab in labels]
     all_runs = [r for k in keys for r in runs[k] if r is not None]
     table = comparison_table(ds)
     lines = refusal_lines(refused or {}, specs)
-    res = CompareResult(ds, None, all_runs, table=table, refused=lines)
+    res = CompareResult(ds, None, all_runs, table=table, refused=lines,
+                        not_stored=not_stored_lines(not_stored or {}, specs))
     if out is not None:
         out = Path(out)
         codes = list(backends) if backends is not None else [str(ds.attrs["backend"])]
@@ -771,6 +809,9 @@ def finish_comparison(case: str, labels: Sequence[str], runs: Mapping,
             hashes = [f"{r.backend}|{r.spec.content_hash()}" for r in all_runs]
         if window is not None:
             hashes.append(f"window={window[0]!r},{window[1]!r}")
+        # a partial table (--cached-only) is its own file, not the finished part's
+        hashes += sorted(f"not_stored|{c}|{specs[lab][i].content_hash()}"
+                         for c, lab, i in (not_stored or {}))
         stem = comparison_stem(case, codes, hashes)
         res.path = storage.write_result(ds, out / f"{stem}.nc", kind="comparison")
         res.markdown = out / f"{stem}.md"
@@ -816,6 +857,9 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
             if (c, lab, i) not in refused]
     if not todo:
         raise HarnessError("nothing to run: " + "; ".join(refusal_lines(refused, specs)))
+    not_stored = {}
+    if cache == "only":  # tabulate what is stored; list what is not (a sweep still going)
+        todo, not_stored = _split_stored(todo, specs, out, source)
     results = run_many([(specs[lab][i], c) for c, lab, i in todo], out, executor=executor,
                        cache=cache, source=source, progress_factory=progress_factory,
                        on_run=on_run)
@@ -823,4 +867,19 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
     runs = {(c, lab): [got.get((c, lab, i)) for i in range(len(specs[lab]))]
             for c in codes for lab in labels}
     return finish_comparison(case, labels, runs, norm_names, out, plots, window=window,
-                             backends=codes, specs=specs, refused=refused)
+                             backends=codes, specs=specs, refused=refused,
+                             not_stored=not_stored)
+
+
+def _split_stored(todo, specs, out, source):
+    """(the points of ``todo`` stored under ``out``, {point: reason} of the others) for
+    ``--cached-only``; when none is stored, the :class:`MissingRunsError` of them all."""
+    gone = {(t.spec.content_hash(), canonical_label(t.backend))
+            for t in missing_runs([(specs[lab][i], c) for c, lab, i in todo], out, source)}
+    if gone and len(gone) >= len(todo):
+        raise MissingRunsError(missing_runs([(specs[lab][i], c) for c, lab, i in todo], out,
+                                            source), len(todo), out)
+    where = f"not stored under {out} (--cached-only)"
+    missing = {p: where for p in todo
+               if (specs[p[1]][p[2]].content_hash(), canonical_label(p[0])) in gone}
+    return [p for p in todo if p not in missing], missing

@@ -26,9 +26,10 @@ Cache and resume
     in its file and retried by the next sweep. ``cache=False`` (``--no-cache``)
     reruns everything; ``cache="only"`` (``--cached-only``) runs nothing: it loads
     what is stored and, when a run is missing, raises
-    :class:`~harness.errors.MissingRunsError` naming the missing runs (to build a
-    table of the finished runs of a sweep still going, or to check that a folder
-    holds a sweep, without starting hours of runs by mistake). Each run is computed
+    :class:`~harness.errors.MissingRunsError` naming the missing runs (to check that
+    a folder holds a sweep without starting hours of runs by mistake; ``compare``
+    instead tabulates the stored part of a sweep still going and lists the rest, and
+    raises only when none is stored: :func:`missing_runs`). Each run is computed
     under a lock on its key (:class:`~harness.runcache.RunLock`), so two sweeps into
     one folder never compute the same run: the second waits and loads the result.
 
@@ -67,8 +68,8 @@ from .cases import get_case
 from .errors import HarnessError, MissingRunsError, SpecError
 from .registry import canonical_label, get_backend
 from .runcache import (COMPLETE_STATUSES, INDEX_DIR, RunKey, RunLock, Task, as_task,
-                       failed_result, find_cached, run_key, source_fingerprint, store_run,
-                       write_index)
+                       failed_result, find_cached, is_stored, run_key, source_fingerprint,
+                       store_run, write_index)
 from .runner import RunResult, run_spec
 
 __all__ = [
@@ -84,6 +85,7 @@ __all__ = [
     "find_cached",
     "iter_runs",
     "make_executor",
+    "missing_runs",
     "run_key",
     "run_many",
     "source_fingerprint",
@@ -497,6 +499,20 @@ def iter_runs(tasks: Iterable, out_dir=None, *, executor: Executor | None = None
         if on_run:
             on_run(res)
         yield res
+
+
+def missing_runs(tasks: Iterable, out_dir=None, source: str = "") -> list[Task]:
+    """The distinct tasks with no finished run stored under ``out_dir`` (all of them
+    without one), told from the files' attributes: nothing is loaded or run."""
+    out, seen = [], set()
+    for t in tasks:
+        t = as_task(t).keyed(source)
+        if t.key.id in seen:
+            continue
+        seen.add(t.key.id)
+        if out_dir is None or not is_stored(t, out_dir):
+            out.append(t)
+    return out
 
 
 def run_many(tasks: Iterable, out_dir=None, *, executor: Executor | None = None,

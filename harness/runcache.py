@@ -275,18 +275,13 @@ def failed_path(path: Path) -> Path:
     return path.with_name(path.stem + "_failed.nc")
 
 
-def find_cached(task: Task, out_dir) -> RunResult | None:
-    """The finished run of ``task`` stored under ``out_dir``, loaded; None when absent.
-
-    Looks at the file the index names, then at the run's usual file name; a file
-    counts only when its attributes match the key and its status is complete.
-    """
-    out_dir = Path(out_dir)
+def _candidates(task: Task, out_dir: Path) -> tuple[RunKey, dict | None, list[Path]]:
+    """(the key, its index entry or None, the files that may hold the run: the one the
+    index names, then the run's usual file name)."""
     key = task.key or run_key(task.spec, task.backend)
     candidates = []
-    ipath = index_path(out_dir, key)
     try:
-        entry = json.loads(ipath.read_text(encoding="utf-8"))
+        entry = json.loads(index_path(out_dir, key).read_text(encoding="utf-8"))
         if entry.get("key") == key.id and entry.get("path"):
             candidates.append(out_dir / entry["path"])
     except (OSError, ValueError):
@@ -294,6 +289,25 @@ def find_cached(task: Task, out_dir) -> RunResult | None:
     default = expected_path(out_dir, task.spec, task.backend)
     if default not in candidates:
         candidates.append(default)
+    return key, entry, candidates
+
+
+def is_stored(task: Task, out_dir) -> bool:
+    """Whether :func:`find_cached` would find a finished run of ``task``, from the
+    files' attributes only (nothing is loaded)."""
+    key, _, candidates = _candidates(task, Path(out_dir))
+    return any(is_complete(a, key) and str(a.get("spec_json", "")) == task.spec.to_json()
+               for a in (peek_attrs(p) for p in candidates))
+
+
+def find_cached(task: Task, out_dir) -> RunResult | None:
+    """The finished run of ``task`` stored under ``out_dir``, loaded; None when absent.
+
+    Looks at the file the index names, then at the run's usual file name; a file
+    counts only when its attributes match the key and its status is complete.
+    """
+    out_dir = Path(out_dir)
+    key, entry, candidates = _candidates(task, out_dir)
     for path in candidates:
         if not is_complete(peek_attrs(path), key):
             continue

@@ -425,6 +425,44 @@ def test_cli_cached_only_exits_2_naming_the_missing_runs(tmp_path, capsys, execu
     assert "not allowed with" in capsys.readouterr().err
 
 
+def test_compare_cached_only_tabulates_the_stored_part_of_a_sweep(tmp_path, capsys, executed):
+    """--cached-only on a sweep still going: the stored runs are tabulated, their order
+    fitted over the stored resolutions, the rest listed as not stored; nothing runs, and
+    the partial table is its own file; with nothing stored it is the one-line error."""
+    from harness.comparison import NOT_STORED, compare
+    from harness.errors import MissingRunsError
+
+    kw = dict(nx=[16, 24, 32], t_end=T_END, out=tmp_path, plots=False)
+    with pytest.raises(MissingRunsError):
+        compare("taylor_green", "standard,corrected", cache="only", **kw)
+    done = compare("taylor_green", "standard", nx=[16, 24], t_end=T_END, out=tmp_path,
+                   plots=False)
+    ran = len(executed)
+    part = compare("taylor_green", "standard,corrected", cache="only", **kw)
+    assert len(executed) == ran == 2
+    st = part.dataset["status"].sel(backend="numba")
+    assert list(st.sel(variant="standard").values) == ["ok", "ok", NOT_STORED]
+    assert set(st.sel(variant="corrected").values) == {NOT_STORED}
+    # the order over the two stored resolutions is the finished comparison's
+    for n in ("l1_u", "l1_p"):
+        got = float(part.dataset["order"].sel(backend="numba", variant="standard", metric=n))
+        want = float(done.dataset["order"].sel(backend="numba", variant="standard", metric=n))
+        assert got == pytest.approx(want, rel=1e-12)
+    assert part.not_stored == ["numba standard at dp=" + f"{part.dataset['dp'].values[2]:g}",
+                               "numba corrected at dp=" + ",".join(
+                                   f"{d:g}" for d in sorted(part.dataset["dp"].values,
+                                                            reverse=True))]
+    assert "## Not stored yet (4 of 6 runs" in part.table
+    assert part.path != done.path and done.path.is_file()
+    # the CLI: the table on stdout, one stderr line naming what is missing, exit 0
+    rc = main(["compare", "taylor_green", "--variants", "standard,corrected", "--nx",
+               "16,24,32", "--t-end", str(T_END), "--out", str(tmp_path), "--cached-only",
+               "--no-plots", "--quiet"])
+    out, err = capsys.readouterr()
+    assert rc == 0 and len(executed) == 2
+    assert "not_stored" in out and "--cached-only: tabulated the stored runs" in err
+
+
 @pytest.mark.parametrize("opt", [["--jobs", "0"], ["--jobs", "two"]])
 def test_bad_jobs_exits_2_with_one_line(tmp_path, capsys, opt):
     rc = main(["verify", "taylor_green", "--nx", "16,24", "--out", str(tmp_path / "o"), *opt])
