@@ -103,6 +103,13 @@ _COMMON = (
           "in float64; a first run compiles them, ~5 s each, cached after): on, off, or "
           "auto (on when particles x the steps CFL h / c0 allows reach 2e7); perf runs on",
           kind="choice", choices=("auto", "on", "off")),
+    Param("fastmath", "on", "", "the numba backends compile their loops with LLVM's "
+          "fast-math flags but nnan and ninf (sums may be reassociated, multiply-adds "
+          "fused; NaN and inf still mean divergence) and numpy's error model: about a "
+          "quarter off the interaction's time, results equal to 'off' within round-off "
+          "(docs/performance.md); 'off': the exact loops, bit for bit the source's order "
+          "of operations (the gold files and the cuda backend's cross-check are made so)",
+          kind="choice", choices=("on", "off")),
     Param("max_memory_gib", 0.0, "GiB", "a spec whose particles would need more memory "
           "than this (estimated from dp before they are built) is refused; 0 takes 80 % "
           "of this machine's memory", lo=0.0, hi=1e9),
@@ -114,7 +121,8 @@ _COMMON = (
 EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
                       "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none",
                       "continuity_form": "scheme", "shift_density": False,
-                      "specialise": "auto", "fs_blend": 0.0, "damping_form": "velocity"}
+                      "specialise": "auto", "fs_blend": 0.0, "damping_form": "velocity",
+                      "fastmath": "on"}
 
 # Eq. (19)'s free-surface criteria (docs/free-surface.md has the measurements).
 # Readings: "det(B_i) <= 0.65" is det of the moment matrix A_i = B_i^-1 (det(B_i) itself

@@ -60,8 +60,13 @@ WAVEMAKER = {
 WM_PARAMS = {"flume_length": 1.0, "probe_x": 0.5, "ramp_periods": 0.0}
 
 
+#: the reference's exact loops (``fastmath=off``: the device kernels' order of operations;
+#: the cuda backend ignores the parameter)
+EXACT = {"fastmath": "off"}
+
+
 def spec_of(scheme, nx, steps, precision, overrides):
-    ov = {"max_steps": steps, "precision": precision, **overrides}
+    ov = {"max_steps": steps, "precision": precision, **EXACT, **overrides}
     return make_spec("taylor_green", scheme, nx=nx, t_end=1.0, output_times=(0.0, 1.0),
                      probe_interval=1.0, overrides=ov)
 
@@ -111,7 +116,8 @@ def wm_spec(variant, steps, precision, extra=None):
     t_end = max(0.01, 1e-3 * steps)  # dt < 0.5 ms here: max_steps ends the run first
     return make_spec("wavemaker", None, variant=variant, dp=0.1, t_end=t_end,
                      output_times=(0.0, t_end), probe_interval=1e-3,
-                     overrides={**WM_PARAMS, "max_steps": steps, "precision": precision,
+                     overrides={**WM_PARAMS, **EXACT, "max_steps": steps,
+                                "precision": precision,
                                 **(extra or {})})
 
 

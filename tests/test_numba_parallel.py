@@ -43,9 +43,12 @@ def test_both_flavours_come_from_the_same_python_source():
 
 
 def test_unsorted_parallel_flavour_is_bit_identical_to_the_reference():
-    spec = make_spec("taylor_green", "corrected", nx=16, t_end=1.0)
+    # the exact loops: fast-math lets each compilation reassociate in its own way
+    spec = make_spec("taylor_green", "corrected", nx=16, t_end=1.0,
+                     overrides={"fastmath": "off"})
     pb = get_case("taylor_green").build(spec)
     a = Simulation(pb)
+    assert a.k.flavour == "serial"
     b = Simulation(pb, kernels=flavours.parallel_kernels())
     for _ in range(10):
         a.step(1.0)

@@ -100,9 +100,9 @@ def test_a_run_with_the_specialised_loops_is_the_generic_run_to_the_last_bit():
     import harness
 
     runs = {}
-    for mode in ("off", "on"):
+    for mode in ("off", "on"):  # the exact loops (fast-math reassociates per compilation)
         tree = harness.run("taylor_green", "standard", nx=16, t_end=0.05,
-                           params={"specialise": mode})
+                           params={"specialise": mode, "fastmath": "off"})
         runs[mode] = tree
         assert tree.attrs["specialised_loops"] == (mode == "on")
     for v in ("x", "z", "u", "w", "rho", "p"):

@@ -16,6 +16,16 @@ reduced with ``np.max`` after the loop: exact in any order), and no write to
 ``out[j]`` for a neighbour j. The counting sort of :func:`neighbours.bin_particles`
 is inherently serial and is compiled once, serially, for both.
 
+Fast-math flavours (``fastmath`` scheme parameter, default ``on``): the same sources
+compiled once more with :data:`FAST_OPTIONS`, LLVM's fast-math flags but ``nnan`` and
+``ninf`` (the compiler may reassociate sums, contract a multiply and an add into one
+fused operation, take a reciprocal for a division; it may not assume that no value is
+NaN or infinite, so a diverging state is still seen as one) and numpy's error model (a
+float division by zero gives inf, it is not tested for at every division). The results
+differ from the exact flavour's by round-off (``docs/performance.md`` has what was
+measured); ``fastmath=off`` gives the exact loops, bit for bit the ``range`` loops of
+the source.
+
 A :class:`Kernels` is a flat namespace of the compiled hot functions, by name;
 :class:`solver.Simulation` calls every hot loop through one.
 
@@ -42,6 +52,12 @@ _SOURCES: dict[str, types.FunctionType] = {}
 #: which take ~0.1 ms at 30k particles on one core, less than waking a second thread
 #: for a parallel region costs
 _SERIAL: set[str] = set()
+
+#: numba options of the fast-math flavours: every LLVM fast-math flag but nnan and ninf
+#: (NaN and inf keep their meaning: the divergence checks test for them), and no test
+#: for a zero divisor at each division
+FAST_OPTIONS = {"fastmath": {"nsz", "arcp", "contract", "afn", "reassoc"},
+                "error_model": "numpy"}
 
 #: modules whose import registers every hot function
 _MODULES = ("boundaries", "eos", "forces", "integrator", "neighbours", "operators")
@@ -168,8 +184,12 @@ class Kernels:
             fn.__qualname__ = f"{_SOURCES[name].__qualname__}__{self.flavour}__{tag}"
             fn.__module__ = _SOURCES[name].__module__
             fn.__doc__ = _SOURCES[name].__doc__
-            parallel = self._options.get("parallel", False) and name not in _SERIAL
-            self._specialised[key] = cached(**({"parallel": True} if parallel else {}))(fn)
+            opts = dict(self._options)
+            if not (opts.pop("parallel", False) and name not in _SERIAL):
+                opts.pop("parallel", None)
+            else:
+                opts["parallel"] = True
+            self._specialised[key] = cached(**opts)(fn)
         return self._specialised[key]
 
 
@@ -180,35 +200,44 @@ def _register_all() -> None:
         importlib.import_module(f"{__package__}.{m}")
 
 
-@functools.lru_cache(maxsize=1)
-def reference_kernels() -> Kernels:
-    """The reference flavour: the module-level dispatchers created by ``@hot``."""
+@functools.lru_cache(maxsize=2)
+def reference_kernels(fast: bool = False) -> Kernels:
+    """The reference flavour: the module-level dispatchers created by ``@hot``; with
+    ``fast``, the same sources compiled serially with :data:`FAST_OPTIONS`."""
     import importlib
 
     _register_all()
+    if fast:
+        return Kernels("serial_fast", {
+            name: cached(**FAST_OPTIONS)(_flavour_copy(f, "fast"))
+            for name, f in _SOURCES.items()}, options=FAST_OPTIONS)
     out = {}
     for name, f in _SOURCES.items():
         out[name] = getattr(importlib.import_module(f.__module__), name)
     return Kernels("serial", out)
 
 
-def _parallel_copy(f: types.FunctionType) -> types.FunctionType:
+def _flavour_copy(f: types.FunctionType, tag: str) -> types.FunctionType:
     """``f`` under its own qualified name, so numba's on-disk cache (keyed by the
-    qualified name, not by the ``parallel`` flag) keeps the two flavours apart."""
+    qualified name, not by the ``parallel`` or fast-math flags) keeps the flavours
+    apart."""
     g = types.FunctionType(f.__code__, f.__globals__, f.__name__, f.__defaults__,
                            f.__closure__)
-    g.__qualname__ = f"{f.__qualname__}__parallel"
+    g.__qualname__ = f"{f.__qualname__}__{tag}"
     g.__module__ = f.__module__
     g.__doc__ = f.__doc__
     g.__kwdefaults__ = f.__kwdefaults__
     return g
 
 
-@functools.lru_cache(maxsize=1)
-def parallel_kernels() -> Kernels:
+@functools.lru_cache(maxsize=2)
+def parallel_kernels(fast: bool = False) -> Kernels:
     """The multi-threaded flavour: each hot source compiled with ``parallel=True``
-    (lazily: numba compiles on first call, or loads its cache)."""
+    (lazily: numba compiles on first call, or loads its cache); with ``fast``, also
+    with :data:`FAST_OPTIONS`."""
     _register_all()
-    return Kernels("parallel", {
-        name: cached(parallel=name not in _SERIAL)(_parallel_copy(f))
-        for name, f in _SOURCES.items()}, options={"parallel": True})
+    extra = FAST_OPTIONS if fast else {}
+    tag = "parallel_fast" if fast else "parallel"
+    return Kernels(tag, {
+        name: cached(parallel=name not in _SERIAL, **extra)(_flavour_copy(f, tag))
+        for name, f in _SOURCES.items()}, options={"parallel": True, **extra})

@@ -118,6 +118,12 @@ def specialise_loops(problem: Problem, mode: str) -> bool:
     return problem.n * steps >= SPECIALISE_WORK
 
 
+def uses_fastmath(problem: Problem) -> bool:
+    """Whether a run's loops are the fast-math flavour (scheme parameter ``fastmath``,
+    ``on`` unless set; a spec from before the parameter existed has it at its default)."""
+    return problem.spec.scheme_params.get("fastmath", "on") == "on"
+
+
 class Simulation(TimeLoop):
     """State and settings of one run and its step; :meth:`run` (the loop of
     :class:`backends.driver.TimeLoop`) returns the snapshot Dataset.
@@ -130,7 +136,9 @@ class Simulation(TimeLoop):
     def __init__(self, problem: Problem, progress=None, kernels: Kernels | None = None,
                  dtype=np.float64):
         self.pb = problem
-        self.k = reference_kernels() if kernels is None else kernels
+        #: the fast-math flavour of the loops (``fastmath``; :data:`.compile.FAST_OPTIONS`)
+        self.fastmath = uses_fastmath(problem)
+        self.k = reference_kernels(self.fastmath) if kernels is None else kernels
         self.dtype = dtype
         # sp, corrected, kernel, h, radius, c0, gamma, visc, ddt, laminar (ids.LAMINAR_*)
         vars(self).update(ids.scheme_settings(problem))
@@ -231,7 +239,8 @@ class Simulation(TimeLoop):
         """The neighbour list's skin (m) and how often it was searched; with a wall guard,
         how many corrections it made."""
         out = {"neighbour_skin": self.skin, "neighbour_searches": self.table.builds,
-               "specialised_loops": int(self.specialise)}
+               "specialised_loops": int(self.specialise),
+               "fastmath_loops": int(self.k.flavour.endswith("_fast"))}
         if self.sp.get("wall_guard", "none") != "none":
             out["wall_guard_corrections"] = int(self.wall_guard_corrections)
         return out
