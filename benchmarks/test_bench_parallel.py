@@ -2,7 +2,8 @@
 
 ``numba`` is the reference's ``Simulation``; ``numba_parallel`` is
 ``SortedSimulation`` on all ``NUMBA_NUM_THREADS`` threads, re-sorting by cell every 10
-steps as in a run; both in float64 and with float32 fields. Throughput
+steps as in a run; both in float64 and with float32 fields, and both with the fast-math
+loops (``fastmath=on``, the default) and the exact ones (``off``). Throughput
 (N / median step time) and the thread count go to ``extra_info``.
 
 Run:  python -m pytest benchmarks -m benchmark --benchmark-autosave
@@ -27,24 +28,28 @@ PROBLEMS = {
 }
 
 
-def _simulation(backend: str, case: str, scheme: str, dtype=np.float64):
+def _simulation(backend: str, case: str, scheme: str, dtype=np.float64, fastmath="on"):
     res, over = PROBLEMS[case]
-    spec = make_spec(case, scheme, t_end=100.0, overrides={"specialise": "on", **over},
-                     **res)
+    spec = make_spec(case, scheme, t_end=100.0,
+                     overrides={"specialise": "on", "fastmath": fastmath, **over}, **res)
     pb = get_case(case).build(spec)
-    sim = Simulation(pb) if backend == "numba" else SortedSimulation(pb, dtype=dtype)
+    sim = (Simulation(pb, dtype=dtype) if backend == "numba"
+           else SortedSimulation(pb, dtype=dtype))
     sim.step(100.0)  # compile (or load the cache) outside the timed region
     return sim
 
 
+@pytest.mark.parametrize("fastmath", ["on", "off"])
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 @pytest.mark.parametrize("scheme", ["standard", "corrected"])
 @pytest.mark.parametrize("case", sorted(PROBLEMS))
 @pytest.mark.parametrize("backend", ["numba", "numba_parallel"])
-def test_step(benchmark, backend, case, scheme, precision):
-    sim = _simulation(backend, case, scheme, np.float32 if precision == "float32" else np.float64)
+def test_step(benchmark, backend, case, scheme, precision, fastmath):
+    sim = _simulation(backend, case, scheme, np.float32 if precision == "float32" else np.float64,
+                      fastmath)
     threads = 1 if backend == "numba" else numba.get_num_threads()
     benchmark.extra_info.update(backend=backend, case=case, scheme=scheme, precision=precision,
+                                fastmath=fastmath, flavour=sim.k.flavour,
                                 particles=sim.pb.n, threads=threads)
     benchmark(sim.step, 100.0)
     if benchmark.stats:  # None under --benchmark-disable
