@@ -49,10 +49,21 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=10)
     ap.add_argument("--block", type=int, default=10, help="steps per side per round")
     ap.add_argument("--warmup", type=int, default=20, help="steps before timing (compiles)")
+    ap.add_argument("--advance", type=float, default=0.0,
+                    help="first run the A side to this time and give its state to B, so "
+                         "the steps timed are of a developed flow (default: from rest)")
     args = ap.parse_args(argv)
     name, values = args.param.split("=", 1)
     va, vb = values.split(",")
     sims = [_simulation(args, name, v) for v in (va, vb)]
+    if args.advance > 0.0:  # a developed state, the same on both sides
+        a = sims[0]
+        while a.t < args.advance:
+            a.step(args.advance - a.t)
+        for b in sims[1:]:
+            b.load_fields(a.host_fields())
+            b.load_extra_fields(a.extra_fields())
+            b.t, b.steps = a.t, a.steps
     for s in sims:
         for _ in range(args.warmup):
             s.step(1e3)
