@@ -32,9 +32,11 @@ CASES = {
 }
 
 
-def final_state(name: str) -> xr.Dataset:
-    """The last snapshot and the step count of case ``name`` on the reference backend."""
+def final_state(name: str, **params) -> xr.Dataset:
+    """The last snapshot and the step count of case ``name`` on the reference backend
+    (``params``: scheme parameters over the case's, e.g. ``fastmath="off"``)."""
     kw = dict(CASES[name])
+    kw["overrides"] = {**kw.get("overrides", {}), **params}
     spec = make_spec(kw.pop("case"), kw.pop("scheme") or "auto", output_times=(kw["t_end"],),
                      **kw)
     res = run_spec(spec, "numba")

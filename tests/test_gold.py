@@ -18,8 +18,10 @@ from tests.gold_make import CASES, FIELDS, final_state
 
 GOLD = Path(__file__).resolve().parent / "data" / "gold"
 #: relative to each field's largest magnitude: round-off between machines and compilers
-#: (no fast-math; the runs here reproduce the files exactly), far below any change of
-#: the physics (a 1e-9 change of one field is caught, below)
+#: and of later changes that reordered a few operations (measured 2026-12-23, largest
+#: field difference per file: 6.4e-14 to 1.6e-13, both with the default fast-math loops
+#: and with the exact ones, ``fastmath=off``), far below any change of the physics (a
+#: 1e-9 change of one field is caught, below)
 RTOL = 1e-11
 
 
@@ -49,3 +51,4 @@ def test_reference_reproduces_its_gold_file(name):
     assert diff.pop("steps") == 0.0, "another number of steps"
     bad = {f: d for f, d in diff.items() if d > RTOL}
     assert not bad, f"{name}: fields off the gold file (relative): {bad}"
+
