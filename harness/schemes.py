@@ -108,7 +108,7 @@ _COMMON = (
           "fused; NaN and inf still mean divergence) and numpy's error model: about a "
           "quarter off the interaction's time, results equal to 'off' within round-off "
           "(docs/performance.md); 'off': the exact loops, bit for bit the source's order "
-          "of operations (the gold files and the cuda backend's cross-check are made so)",
+          "of operations (the cuda backend's cross-check and the bit-identity tests run so)",
           kind="choice", choices=("on", "off")),
     Param("max_memory_gib", 0.0, "GiB", "a spec whose particles would need more memory "
           "than this (estimated from dp before they are built) is refused; 0 takes 80 % "
