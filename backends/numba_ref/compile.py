@@ -184,10 +184,9 @@ class Kernels:
             fn.__qualname__ = f"{_SOURCES[name].__qualname__}__{self.flavour}__{tag}"
             fn.__module__ = _SOURCES[name].__module__
             fn.__doc__ = _SOURCES[name].__doc__
-            opts = dict(self._options)
-            if not (opts.pop("parallel", False) and name not in _SERIAL):
-                opts.pop("parallel", None)
-            else:
+            # the flavour's options (fast-math), parallel only for a loop that is so
+            opts = {k: v for k, v in self._options.items() if k != "parallel"}
+            if self._options.get("parallel", False) and name not in _SERIAL:
                 opts["parallel"] = True
             self._specialised[key] = cached(**opts)(fn)
         return self._specialised[key]
