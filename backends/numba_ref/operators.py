@@ -12,7 +12,7 @@ from numba import prange
 
 from backends.sph import cpu as eq
 
-from .compile import hot
+from .compile import hot, specialiser
 
 
 @hot
@@ -159,3 +159,17 @@ def moments(nbr, dxs, dzs, count, wk, fk, volume, include, min_det, self_w, sums
         if gradients:
             gux[i], guz[i] = eq.apply_b(b00, b01, b11, su[0], su[1])
             gwx[i], gwz[i] = eq.apply_b(b00, b01, b11, sw[0], sw[1])
+
+
+@specialiser("moments")
+def _moments_fixed(body, flags):
+    """:func:`moments` with (``sums``, ``gradients``) fixed: the branches of the inner
+    loop that a run never takes are gone (fast loops, case4 at dp 0.04: 0.84 of the
+    generic loop's time, the same bits; ``docs/performance.md``)."""
+    sums_c, gradients_c = flags
+
+    def moments_fixed(nbr, dxs, dzs, count, wk, fk, volume, include, min_det, self_w, sums,
+                      gradients, u, w, bmat, det_a, ok, wsum, cgx, cgz, gux, guz, gwx, gwz):
+        return body(nbr, dxs, dzs, count, wk, fk, volume, include, min_det, self_w, sums_c,
+                    gradients_c, u, w, bmat, det_a, ok, wsum, cgx, cgz, gux, guz, gwx, gwz)
+    return moments_fixed

@@ -290,10 +290,12 @@ class Simulation(TimeLoop):
             # B of eq. (4) (the velocity gradient needs it in the standard scheme too),
             # the kernel sums and the velocity gradients: one pass over the table
             min_det = self.sp["min_det"] if self.corrected else self.sp.get("min_det", 0.05)
-            self.k.moments(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk, volume,
-                           self.include, min_det, self.self_w, sums, gradients, u, w,
-                           ev.bmat, ev.det_a, ev.b_ok, ev.wsum, ev.cgx, ev.cgz, ev.gux,
-                           ev.guz, ev.gwx, ev.gwz)
+            moments = (self.k.specialised("moments", (int(sums), bool(gradients)))
+                       if self.specialise else self.k.moments)
+            moments(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk, volume,
+                    self.include, min_det, self.self_w, sums, gradients, u, w, ev.bmat,
+                    ev.det_a, ev.b_ok, ev.wsum, ev.cgx, ev.cgz, ev.gux, ev.guz, ev.gwx,
+                    ev.gwz)
         elif sums == operators.SUMS_SHEPARD:
             self.k.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
                                self.self_w, ev.wsum, ev.cgx, ev.cgz)
