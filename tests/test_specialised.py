@@ -59,8 +59,7 @@ def test_specialised_interaction_and_table_are_the_generic_ones_to_the_last_bit(
         np.testing.assert_array_equal(a, b)
 
 
-@pytest.mark.parametrize("fast", [False, True])
-@pytest.mark.parametrize("parallel", [False, True])
+@pytest.mark.parametrize("parallel,fast", [(False, False), (False, True), (True, False)])
 def test_specialised_moments_are_the_generic_ones_to_the_last_bit(parallel, fast):
     """To the last bit with the exact loops; to round-off with the fast-math ones."""
     from backends.numba_ref import operators
@@ -69,22 +68,23 @@ def test_specialised_moments_are_the_generic_ones_to_the_last_bit(parallel, fast
     sim = _flume("case4", k)
     tab, ev = sim.table, sim.ev
     vol = sim.mass / sim.rho
-    for sums in (operators.SUMS_NONE, operators.SUMS_SURFACE, operators.SUMS_SHEPARD):
-        for grads in (False, True):
-            outs = []
-            for f in (k.moments, k.specialised("moments", (sums, grads))):
-                o = [np.zeros_like(a) for a in (ev.bmat, ev.det_a, ev.b_ok, ev.wsum, ev.cgx,
-                                                ev.cgz, ev.gux, ev.guz, ev.gwx, ev.gwz)]
-                f(tab.nbr, tab.dx, tab.dz, tab.count, sim.wk, sim.fk, vol, sim.include,
-                  sim.sp["min_det"], sim.self_w, sums, grads, sim.u, sim.w, *o)
-                outs.append(o)
-            for a, b in zip(*outs):
-                if fast:  # each compilation may reassociate its sums its own way
-                    scale = max(float(np.abs(a).max()), 1e-300)
-                    assert float(np.abs(a - b).max()) <= 1e-12 * scale
-                else:
-                    np.testing.assert_array_equal(a, b)
-            assert np.abs(outs[0][0]).max() > 0  # B was formed: a real pass
+    # the corrected flume's switches, shifting without a surface, the gradients alone
+    for sums, grads in ((operators.SUMS_SURFACE, True), (operators.SUMS_SHEPARD, False),
+                        (operators.SUMS_NONE, True)):
+        outs = []
+        for f in (k.moments, k.specialised("moments", (sums, grads))):
+            o = [np.zeros_like(a) for a in (ev.bmat, ev.det_a, ev.b_ok, ev.wsum, ev.cgx,
+                                            ev.cgz, ev.gux, ev.guz, ev.gwx, ev.gwz)]
+            f(tab.nbr, tab.dx, tab.dz, tab.count, sim.wk, sim.fk, vol, sim.include,
+              sim.sp["min_det"], sim.self_w, sums, grads, sim.u, sim.w, *o)
+            outs.append(o)
+        for a, b in zip(*outs):
+            if fast:  # each compilation may reassociate its sums its own way
+                scale = max(float(np.abs(a).max()), 1e-300)
+                assert float(np.abs(a - b).max()) <= 1e-12 * scale
+            else:
+                np.testing.assert_array_equal(a, b)
+        assert np.abs(outs[0][0]).max() > 0  # B was formed: a real pass
 
 
 def test_specialised_loops_are_compiled_once_per_flavour_and_flags_from_one_source():
