@@ -88,7 +88,8 @@ def main(argv=None) -> int:
     diffs = []
     for f in ("x", "z", "u", "w", "rho"):
         x, y = getattr(sims[0], f), getattr(sims[1], f)
-        diffs.append(f"{f} {float(np.max(np.abs(x - y))) / max(float(np.max(np.abs(x))), 1e-300):.2e}")
+        rel = float(np.max(np.abs(x - y))) / max(float(np.max(np.abs(x))), 1e-300)
+        diffs.append(f"{f} {rel:.2e}")
     print("  max |a - b| / max |a|: " + ", ".join(diffs))
     return 0
 

@@ -874,12 +874,13 @@ def compare(case: str, variants: str | Sequence[str] = "table3", *, dp=None, nx=
 def _split_stored(todo, specs, out, source):
     """(the points of ``todo`` stored under ``out``, {point: reason} of the others) for
     ``--cached-only``; when none is stored, the :class:`MissingRunsError` of them all."""
-    gone = {(t.spec.content_hash(), canonical_label(t.backend))
-            for t in missing_runs([(specs[lab][i], c) for c, lab, i in todo], out, source)}
-    if gone and len(gone) >= len(todo):
-        raise MissingRunsError(missing_runs([(specs[lab][i], c) for c, lab, i in todo], out,
-                                            source), len(todo), out)
+    def key(p):  # a run's identity, as run_many pairs results with tasks
+        return specs[p[1]][p[2]].content_hash(), canonical_label(p[0])
+
+    lost = missing_runs([(specs[lab][i], c) for c, lab, i in todo], out, source)
+    gone = {(t.spec.content_hash(), canonical_label(t.backend)) for t in lost}
     where = f"not stored under {out} (--cached-only)"
-    missing = {p: where for p in todo
-               if (specs[p[1]][p[2]].content_hash(), canonical_label(p[0])) in gone}
+    missing = {p: where for p in todo if key(p) in gone}
+    if missing and len(missing) == len(todo):
+        raise MissingRunsError(lost, len({key(p) for p in todo}), out)
     return [p for p in todo if p not in missing], missing

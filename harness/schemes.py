@@ -79,7 +79,8 @@ _COMMON = (
           "flow through the zone; 'wave' only the part of each fluid particle's velocity "
           "about its running mean over one wave period, so a slow flow passes the zone "
           "(not in the paper; on the flume it did not remove the flow the far end sends "
-          "back to the probe; numba backends only; docs/wavemaker-window.md)", kind="choice", choices=("velocity", "wave")),
+          "back to the probe; numba backends only; docs/wavemaker-window.md)",
+          kind="choice", choices=("velocity", "wave")),
     # -- how a backend executes the scheme (see EXECUTION_DEFAULTS)
     Param("max_steps", 0, "1", "stop after this many time steps, with a snapshot of the "
           "state reached (0: run to t_end)", kind="int", lo=0, hi=10**9),
@@ -100,7 +101,8 @@ _COMMON = (
           lo=0.0, hi=2.0),
     Param("specialise", "auto", "", "the CPU backends compile their interaction and "
           "neighbour-table loops with this run's switches fixed (faster, the same numbers "
-          "in float64 with fastmath=off; a first run compiles them, ~5 s each, cached after): on, off, or "
+          "in float64 with fastmath=off; a first run compiles them, ~5 s each, cached "
+          "after): on, off, or "
           "auto (on when particles x the steps CFL h / c0 allows reach 2e7); perf runs on",
           kind="choice", choices=("auto", "on", "off")),
     Param("fastmath", "on", "", "the numba backends compile their loops with LLVM's "

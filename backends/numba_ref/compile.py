@@ -172,6 +172,11 @@ class Kernels:
     def __repr__(self) -> str:
         return f"<Kernels {self.flavour}: {len(self.__dict__) - 3} functions>"
 
+    @property
+    def fast(self) -> bool:
+        """Whether this flavour's loops are compiled with :data:`FAST_OPTIONS`."""
+        return "fastmath" in self._options
+
     def specialised(self, name: str, flags: tuple) -> Callable:
         """Hot function ``name`` of this flavour with the switches ``flags`` compiled in
         (:func:`specialiser`): called with the same arguments as ``getattr(self, name)``,

@@ -136,9 +136,7 @@ class Simulation(TimeLoop):
     def __init__(self, problem: Problem, progress=None, kernels: Kernels | None = None,
                  dtype=np.float64):
         self.pb = problem
-        #: the fast-math flavour of the loops (``fastmath``; :data:`.compile.FAST_OPTIONS`)
-        self.fastmath = uses_fastmath(problem)
-        self.k = reference_kernels(self.fastmath) if kernels is None else kernels
+        self.k = reference_kernels(uses_fastmath(problem)) if kernels is None else kernels
         self.dtype = dtype
         # sp, corrected, kernel, h, radius, c0, gamma, visc, ddt, laminar (ids.LAMINAR_*)
         vars(self).update(ids.scheme_settings(problem))
@@ -240,7 +238,7 @@ class Simulation(TimeLoop):
         how many corrections it made."""
         out = {"neighbour_skin": self.skin, "neighbour_searches": self.table.builds,
                "specialised_loops": int(self.specialise),
-               "fastmath_loops": int(self.k.flavour.endswith("_fast"))}
+               "fastmath_loops": int(self.k.fast)}
         if self.sp.get("wall_guard", "none") != "none":
             out["wall_guard_corrections"] = int(self.wall_guard_corrections)
         return out
