@@ -23,3 +23,11 @@ def density_from_pressure(p, rho0: float, c0: float, gamma: float, p_back: float
     """Inverse of eq. (7): rho = rho0 (1 + (p - p_b) / B)^(1/gamma), B = c0^2 rho0 / gamma."""
     b = c0 * c0 * rho0 / gamma
     return rho0 * (1.0 + (np.asarray(p, dtype=float) - p_back) / b) ** (1.0 / gamma)
+
+
+#: scheme parameters for a test of what ``sph-harness perf`` writes, not of how fast: the
+#: generic loops. ``perf`` times the specialised loops by default (``specialise=on``), and
+#: on a cold numba cache each specialised interaction compiles for 10-80 s (measured on a
+#: busy 2-core machine, fast-math and parallel flavours the slowest); the generic loops are
+#: compiled for the rest of the suite anyway. ``tests/test_perf.py`` checks the default.
+GENERIC_LOOPS = {"specialise": "off"}

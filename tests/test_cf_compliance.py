@@ -13,6 +13,7 @@ import harness
 from harness import storage
 from harness.crosscheck import crosscheck
 from harness.perf import perf
+from tests.helpers import GENERIC_LOOPS
 
 cc_runner = pytest.importorskip(
     "compliance_checker.runner",
@@ -66,7 +67,8 @@ def files(tmp_path_factory) -> dict[str, Path]:
     harness.verify("taylor_green", "standard", nx=[8, 12], t_end=0.02, out=out / "study")
     harness.compare("taylor_green", "standard,corrected", nx=[8, 12], t_end=0.02,
                     out=out / "cmp", plots=False)
-    perf("taylor_green", "numba", "8", steps=2, out=out / "perf", plots=False)
+    perf("taylor_green", "numba", "8", steps=2, params=GENERIC_LOOPS, out=out / "perf",
+         plots=False)
     crosscheck("taylor_green", "numba,numba_parallel", 2, nx=8, out=out / "xc")
     return {
         "run": run,

@@ -19,6 +19,7 @@ from harness.comparison import (code_differences, comparison_table, finish_compa
 from harness.registry import Capabilities
 from harness.resolve import make_spec
 from harness.runner import RunResult
+from tests.helpers import GENERIC_LOOPS
 
 TG_NX = [8]
 TG_T_END = 0.02  # about seven steps at nx 8
@@ -322,5 +323,5 @@ def test_the_files_with_a_backend_axis_are_cf_clean(two_codes, tmp_path):
     res, _ = two_codes
     assert _failures(res.path) == {"high": [], "medium": []}
     pf = perf("taylor_green", "numba,numba_parallel", "0.125", steps=2, threads="1,2",
-              out=tmp_path, plots=False)
+              params=GENERIC_LOOPS, out=tmp_path, plots=False)
     assert _failures(pf.path) == {"high": [], "medium": []}

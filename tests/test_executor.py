@@ -282,7 +282,7 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
     """SIGTERM to the parent (``kill``, a batch scheduler) of a ``--jobs 2`` sweep: each
     worker's run saves its checkpoint, nothing hangs, and the next sweep continues both
     runs from their checkpoints instead of from t = 0."""
-    t_end = 1.0
+    t_end = 0.7
     run_many([(spec(16), "numba")], tmp_path / "warm")  # the kernels in numba's disk cache
     out = tmp_path / "sweep"
     # the generic loops (specialise=off): runs this large would otherwise compile their
@@ -298,8 +298,9 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
         deadline = time.monotonic() + 120
         # both workers well into their runs: imports and loading the cached kernels take
         # 4-6 s CPU (measured: 4.2 s to import the harness and the reference backend), a
-        # run here ~20 s CPU (nx 80/84, about 2.4e7 particle-steps; nx 40/44 had become
-        # shorter than 9 s with the Verlet list), so 9 s is inside the step loop of both
+        # run to t = 1 ~20 s CPU (nx 80/84, about 2.4e7 particle-steps; nx 40/44 had become
+        # shorter than 9 s with the Verlet list), so to t = 0.7 ~14 s, and 9 s is inside
+        # the step loop of both
         while time.monotonic() < deadline and proc.poll() is None:
             if sum(c >= 9.0 for c in _children_cpu_seconds(proc.pid)) >= 2:
                 break
@@ -322,7 +323,7 @@ def test_sigterm_of_a_pool_sweep_saves_every_run_in_progress_and_resumes(tmp_pat
         with xr.open_dataset(c) as ds:
             saved[round(float(ds.attrs["t"]), 12)] = int(ds.attrs["steps"])
     assert all(0.0 < t < t_end for t in saved), saved
-    assert main(argv + ["--json"]) == 0
+    assert main(argv + ["--jobs", "2", "--json"]) == 0  # the same command resumes both
     for f in run_files(out):
         if f.name.startswith("study_"):
             continue

@@ -13,6 +13,7 @@ from harness.cli import main
 from harness.errors import SpecError
 from harness.perf import PHASES, parse_sizes, perf
 from harness.registry import Backend, Capabilities
+from tests.helpers import GENERIC_LOOPS
 
 
 def test_parse_sizes():
@@ -24,7 +25,7 @@ def test_parse_sizes():
 
 def test_perf_file_plots_and_report(tmp_path):
     res = perf("taylor_green", "numba,numba_parallel", "8,12", schemes="standard,corrected",
-               steps=3, out=tmp_path)
+               steps=3, params=GENERIC_LOOPS, out=tmp_path)
     ds = res.dataset
     assert dict(ds.sizes) == {"backend": 2, "threads_requested": 1, "scheme": 2, "size": 2}
     assert ds["threads_requested"].values.tolist() == [0]  # no --threads: the default
@@ -58,8 +59,20 @@ def test_perf_file_plots_and_report(tmp_path):
     assert "numba_parallel" in html
 
 
+def test_timed_runs_use_the_specialised_loops_unless_told_otherwise():
+    """perf times the loops a long run compiles (a timed run is too short for ``auto``);
+    a ``--set specialise=...`` wins, and the run is capped at the steps asked for."""
+    from harness.perf import _spec
+
+    sp = _spec("taylor_green", "standard", "nx", 8, 3, {}, 0).scheme_params
+    assert sp["specialise"] == "on" and sp["max_steps"] == 3
+    sp = _spec("wavemaker", "corrected", "dp", 0.1, 2, GENERIC_LOOPS, 0).scheme_params
+    assert sp["specialise"] == "off" and sp["max_steps"] == 2
+
+
 def test_cli_json(tmp_path, capsys):
     rc = main(["perf", "taylor_green", "--backends", "numba", "--sizes", "8", "--steps", "2",
+               "--set", "specialise=off",
                "--out", str(tmp_path), "--no-plots", "--json", "--quiet"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
@@ -97,7 +110,7 @@ def test_refuses_a_precision_the_backend_lacks(tmp_path, float64_only):
 
 def test_a_refused_backend_is_left_out_and_the_others_timed(tmp_path, float64_only):
     res = perf("taylor_green", "numba,float64_only", "8", steps=2,
-               params={"precision": "float32"}, out=tmp_path, plots=False)
+               params={"precision": "float32", **GENERIC_LOOPS}, out=tmp_path, plots=False)
     ds = res.dataset
     assert str(ds["status"].sel(backend="numba").values.ravel()[0]) == "ok"
     assert str(ds["status"].sel(backend="float64_only").values.ravel()[0]) == "refused"

@@ -31,8 +31,10 @@ def _interact_args(sim):
             (ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz), ev.ax, ev.az, ev.drho, ev.mu)
 
 
-@pytest.mark.parametrize("variant", ["case4", "SS"])
-@pytest.mark.parametrize("parallel", [False, True])
+# the parallel flavour on the corrected flume only: its specialised interaction compiles
+# for ~30 s on a cold cache, and the standard scheme's goes through the same source and
+# the same parallel lowering as the corrected one's (the serial pair covers both schemes)
+@pytest.mark.parametrize("variant,parallel", [("case4", False), ("SS", False), ("case4", True)])
 def test_specialised_interaction_and_table_are_the_generic_ones_to_the_last_bit(variant,
                                                                                 parallel):
     k = flavours.parallel_kernels() if parallel else flavours.reference_kernels()
