@@ -97,8 +97,13 @@ class Evaluation:
 
 
 #: ``specialise = auto`` compiles the specialised loops for a run of at least this many
-#: particle-steps (about 25 s of the reference's time; a loop compiles in ~5 s the first
-#: time, then comes from numba's cache): short runs and tests keep the generic loops
+#: particle-steps (about 25 s of the reference's time): short runs and tests keep the
+#: generic loops. A specialised interaction compiles once per machine (then it comes from
+#: numba's disk cache) and takes far longer than the generic one: measured from numba's
+#: compile events on a 2-core machine running two other processes, 8-12 s for the exact
+#: serial flavour, 7-44 s for the fast-math one (the standard scheme's the slowest), 28-33 s
+#: for the exact parallel one and 72-81 s for the fast-math parallel one, against 5-7 s
+#: (serial) and 15-25 s (parallel) for the generic loops
 SPECIALISE_WORK = 2e7
 
 
