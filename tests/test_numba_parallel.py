@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numba
 import numpy as np
 import pytest
@@ -110,3 +112,17 @@ def test_wait_policy_spins_only_where_the_threads_fit_beside_the_load():
     assert choose_wait_policy(1.0, cpus=2, threads=2) == "passive"  # one other job
     assert choose_wait_policy(1.0, cpus=4, threads=2) == "active"
     assert choose_wait_policy(3.5, cpus=4, threads=2) == "passive"
+
+
+def test_the_load_is_read_from_the_tasks_running_now():
+    from backends.numba_parallel import others_running_now, running_in_loadavg
+
+    assert running_in_loadavg("1.95 1.90 2.12 3/127 19806") == 3
+    assert running_in_loadavg("0.00 0.01 0.05 1/89 4242\n") == 1
+    with pytest.raises((ValueError, IndexError)):
+        running_in_loadavg("not a loadavg line")
+    now = others_running_now(samples=3, interval=0.001)
+    if os.path.exists("/proc/loadavg"):
+        assert now is not None and now >= 0.0  # this reader is not counted
+    else:
+        assert now is None

@@ -32,16 +32,50 @@ def choose_wait_policy(load: float, cpus: int, threads: int) -> str:
     return "active" if load + threads <= cpus + 0.25 else "passive"
 
 
+def running_in_loadavg(text: str) -> int:
+    """The number of tasks running or runnable now: the ``R`` of the fourth field
+    ``R/T`` of ``/proc/loadavg`` (``"1.95 1.90 2.12 3/127 19806"`` -> 3)."""
+    return int(text.split()[3].split("/")[0])
+
+
+def others_running_now(samples: int = 5, interval: float = 0.01) -> float | None:
+    """Tasks other than this one running or runnable now: the median of a few reads of
+    ``/proc/loadavg`` (:func:`running_in_loadavg`), less the reader; ``None`` where the
+    file is missing (not Linux).
+
+    The 1-minute load average lags: right after two solver processes stop it still reads
+    ~2 for a minute or more, and the policy chosen from it on the then idle 2-core machine
+    was ``passive``, where ``active`` ran numba_parallel's two threads 1.2-1.6x faster
+    (``docs/performance.md``). The count of running tasks says what the cores hold now."""
+    import statistics
+    import time
+
+    counts = []
+    for k in range(samples):
+        try:
+            with open("/proc/loadavg", encoding="ascii") as f:
+                counts.append(running_in_loadavg(f.read()))
+        except (OSError, ValueError, IndexError):
+            return None
+        if k + 1 < samples:
+            time.sleep(interval)
+    return max(0.0, statistics.median(counts) - 1.0)
+
+
 def _set_wait_policy() -> None:
     """Choose the policy once, at import, before any parallel region has run (libgomp
-    reads it when it starts); an OMP_WAIT_POLICY already set is left alone."""
+    reads it when it starts), from the tasks running now (:func:`others_running_now`;
+    the 1-minute load average where that is not available); an OMP_WAIT_POLICY already
+    set is left alone."""
     if "OMP_WAIT_POLICY" not in os.environ:
         import numba
 
-        try:
-            load = os.getloadavg()[0]
-        except OSError:
-            load = 0.0
+        load = others_running_now()
+        if load is None:
+            try:
+                load = os.getloadavg()[0]
+            except OSError:
+                load = 0.0
         cpus = os.cpu_count() or 1
         os.environ["OMP_WAIT_POLICY"] = choose_wait_policy(
             load, cpus, min(cpus, numba.config.NUMBA_NUM_THREADS))
