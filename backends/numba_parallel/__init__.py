@@ -45,7 +45,7 @@ def others_running_now(samples: int = 5, interval: float = 0.01) -> float | None
 
     The 1-minute load average lags: right after two solver processes stop it still reads
     ~2 for a minute or more, and the policy chosen from it on the then idle 2-core machine
-    was ``passive``, where ``active`` ran numba_parallel's two threads 1.2-1.6x faster
+    was ``passive``, where ``active`` ran numba_parallel's two threads 1.0-1.6x faster
     (``docs/performance.md``). The count of running tasks says what the cores hold now."""
     import statistics
     import time
