@@ -166,7 +166,10 @@ def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
            "wall_time": wall, "cpu_time": cpu, "peak_memory": float(peak),
            "max_rss": float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024.0,
            "load_1min": load, "status": str(a.get("status", "ok")),
-           "threads": _threads_used(a), "external": external}
+           "threads": _threads_used(a), "external": external,
+           # numba_parallel's OpenMP wait policy (spinning or sleeping threads: up to 1.6x
+           # apart on two threads); empty for a backend that does not record one
+           "omp_wait_policy": str(a.get("omp_wait_policy", ""))}
     if external:
         solver = float(a[ENGINE_SOLVER_TIME])
         gencase = float(a.get("engine_gencase_wall_time", 0.0) or 0.0)
@@ -270,6 +273,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     status = np.full(shape, "", dtype=object)
     reason = np.full(shape, "", dtype=object)
     source = np.full(shape, "", dtype=object)
+    policy = np.full(shape, "", dtype=object)
     for (b, s), why in refused.items():
         status[names.index(b), :, schemes.index(s), :] = "refused"
         reason[names.index(b), :, schemes.index(s), :] = why
@@ -314,6 +318,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
                                 num[k][idx] = top[k]
                             status[idx] = top["status"]
                             source[idx] = "engine log" if top["external"] else "harness"
+                            policy[idx] = top["omp_wait_policy"]
                             if progress is not None:
                                 progress(b, s, v, {**top, "threads_requested": t})
 
@@ -374,6 +379,10 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     data["timing_source"] = (dims, source.astype(str), {
         "long_name": "harness: the backend's run timed in this process; engine log: the "
                      "external engine's own steps and solver time"})
+    data["omp_wait_policy"] = (dims, policy.astype(str), {
+        "long_name": "OpenMP wait policy of the run's threads (active: spinning, passive: "
+                     "sleeping between parallel regions); empty where the backend records "
+                     "none"})
     data["speedup"] = (dims, speedup, {"units": "1", "long_name":
                                        f"time per step of {names[0]} / time per step"})
     data["thread_speedup"] = (dims, thread_speedup, {

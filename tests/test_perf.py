@@ -32,6 +32,11 @@ def test_perf_file_plots_and_report(tmp_path):
     assert (ds["status"].values == "ok").all()
     assert (ds["steps"].values == 3).all()
     assert (ds["timing_source"].values == "harness").all()
+    # numba_parallel records the OpenMP wait policy its threads ran under; numba none
+    pol = ds["omp_wait_policy"]
+    assert {str(v).lower() for v in pol.sel(backend="numba_parallel").values.ravel()} <= {
+        "active", "passive"}
+    assert (pol.sel(backend="numba").values == "").all()
     # in-process: the throughput is over the wall time of the run, no start-up apart
     np.testing.assert_allclose(ds["solver_time"].values, ds["wall_time"].values)
     assert np.isnan(ds["time_startup"].values).all()
