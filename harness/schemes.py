@@ -101,8 +101,8 @@ _COMMON = (
           lo=0.0, hi=2.0),
     Param("specialise", "auto", "", "the CPU backends compile their interaction and "
           "neighbour-table loops with this run's switches fixed (faster, the same numbers "
-          "in float64 with fastmath=off; a first run compiles them, ~5 s each, cached "
-          "after): on, off, or "
+          "in float64 with fastmath=off; a first run compiles them, 10-80 s each on a "
+          "2-core machine, cached after): on, off, or "
           "auto (on when particles x the steps CFL h / c0 allows reach 2e7); perf runs on",
           kind="choice", choices=("auto", "on", "off")),
     Param("fastmath", "on", "", "the numba backends compile their loops with LLVM's "
