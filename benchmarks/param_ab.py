@@ -34,7 +34,9 @@ def _simulation(args, name: str, value) -> Simulation:
     over.setdefault("specialise", "on")
     spec = make_spec(args.case, args.scheme, dp=args.dp, nx=args.nx, t_end=1e3,
                      variant=args.variant, overrides=over)
-    return Simulation(get_case(args.case).build(spec))
+    # the precision is the backend's choice of field type, not a Simulation parameter
+    dtype = np.float32 if over.get("precision") == "float32" else np.float64
+    return Simulation(get_case(args.case).build(spec), dtype=dtype)
 
 
 def main(argv=None) -> int:

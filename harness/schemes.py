@@ -112,6 +112,14 @@ _COMMON = (
           "(docs/performance.md); 'off': the exact loops, bit for bit the source's order "
           "of operations (the cuda backend's cross-check and the bit-identity tests run so)",
           kind="choice", choices=("on", "off")),
+    Param("pair_loop", "auto", "", "how the numba backends' interaction visits a "
+          "particle's pairs: 'gather' (one loop, a branch per pair), 'lanes' (the row's "
+          "pairs staged first, then run four at a time in vector registers; round-off "
+          "differences from 'gather'), or auto: lanes for the fast-math loops of the "
+          "standard scheme (1.14-1.26x there, none for the corrected scheme's stored "
+          "table) unless a pair can reach the power of Fourtakas's hydrostatic ratio; "
+          "each run records which (pair_loop)", kind="choice",
+          choices=("auto", "gather", "lanes")),
     Param("max_memory_gib", 0.0, "GiB", "a spec whose particles would need more memory "
           "than this (estimated from dp before they are built) is refused; 0 takes 80 % "
           "of this machine's memory", lo=0.0, hi=1e9),
@@ -124,7 +132,7 @@ EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sor
                       "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none",
                       "continuity_form": "scheme", "shift_density": False,
                       "specialise": "auto", "fs_blend": 0.0, "damping_form": "velocity",
-                      "fastmath": "on"}
+                      "fastmath": "on", "pair_loop": "auto"}
 
 # Eq. (19)'s free-surface criteria (docs/free-surface.md has the measurements).
 # Readings: "det(B_i) <= 0.65" is det of the moment matrix A_i = B_i^-1 (det(B_i) itself

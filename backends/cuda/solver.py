@@ -113,7 +113,11 @@ class CudaSimulation(TimeLoop):
         self.min_det = sp["min_det"] if self.corrected else sp.get("min_det", 0.05)
         self.b_eos = equations.tait_coefficient(self.c0, problem.rho0, self.gamma)
         self.series = equations.hydrostatic_coefficients(self.gamma)
-        self.diffusion = ids.diffusion_form(self.ddt, *problem.gravity)
+        # Fourtakas's series only, where no pair reaches the power (the reference's choice)
+        self.diffusion = ids.diffusion_form(
+            self.ddt, *problem.gravity,
+            equations.series_reach(problem.rho0, self.b_eos, float(np.hypot(*problem.gravity)),
+                                   self.radius))
         self.self_w = float(equations.kernel_w(self.kernel, 0.0, self.h))
         # -- boundaries, piston, free surface (all off for a periodic all-fluid problem)
         kind = problem.kind.astype(np.int8)

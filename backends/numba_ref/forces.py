@@ -29,11 +29,14 @@ ForceParams = namedtuple("ForceParams", "h eta2 c0 rho0 b_eos alpha nu delta gx 
 def force_params(h: float, c0: float, rho0: float, gamma: float, alpha: float, nu: float,
                  delta: float, gx: float, gz: float, visc: int, ddt: int,
                  laminar_form: str, continuity_form: str = "scheme") -> ForceParams:
-    """The :class:`ForceParams` of a run (host side, float64)."""
-    return ForceParams(h, equations.eta_squared(h), c0, rho0,
-                       equations.tait_coefficient(c0, rho0, gamma), alpha, nu, delta, gx, gz,
+    """The :class:`ForceParams` of a run (host side, float64). Fourtakas's diffusion
+    comes as ``ids.DDT_FOURTAKAS_SERIES`` where no pair within the support reaches the
+    power arm of its hydrostatic ratio (the same numbers, a loop free of calls)."""
+    b_eos = equations.tait_coefficient(c0, rho0, gamma)
+    reach = equations.series_reach(rho0, b_eos, float(np.hypot(gx, gz)), ids.SUPPORT * h)
+    return ForceParams(h, equations.eta_squared(h), c0, rho0, b_eos, alpha, nu, delta, gx, gz,
                        ids.has_artificial(visc), ids.laminar_form(visc, laminar_form),
-                       ids.diffusion_form(ddt, gx, gz),
+                       ids.diffusion_form(ddt, gx, gz, reach),
                        *equations.hydrostatic_coefficients(gamma),
                        ids.CONTINUITY_FORMS[continuity_form])
 
@@ -151,3 +154,123 @@ def _interact_fixed(body, flags):
                     kind, moves, include, c_c, corr, (bl_c, blend[1]), bmat, fixed, lap, ax,
                     az, drho, mu_i)
     return interact_fixed
+
+
+#: particles per block of :func:`interact_lanes` (one scratch per block)
+LANE_BLOCK = 64
+#: the rows of the scratch of :func:`interact_lanes`: j's fields, then the pair's
+_M, _V, _RHO, _P, _U, _W, _FLUID, _DX, _DZ, _F, _MU = range(11)
+
+
+@njit(inline="always")
+def _lanes_sum(buf, m, c, own, b_i, kernel, h, c_f, stored, prm, g_i, grad_i):
+    """The sums of one row staged in ``buf``: each pair's terms from
+    :func:`backends.sph.pairs.interaction_add` started from zero, added up; |mu_ij|
+    kept per pair in ``buf[_MU]`` and its maximum taken after (a running maximum would
+    keep the loop scalar). No branch depends on the pair but through selects, so the
+    compiler may run the pairs in vector lanes (with the fast-math flags, which let it
+    reorder the sums)."""
+    zero = (0.0, 0.0, 0.0, 0.0, 0.0)
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    for k in range(m):
+        dx = buf[_DX, k]
+        dz = buf[_DZ, k]
+        if stored:
+            f = buf[_F, k]
+        else:
+            f = eq.kernel_f_with(kernel, np.sqrt(dx * dx + dz * dz), h, c_f)
+        other = (buf[_M, k], buf[_V, k], buf[_RHO, k], buf[_P, k], buf[_U, k], buf[_W, k],
+                 buf[_FLUID, k] != 0.0)
+        t = eq.interaction_add(zero, c, own, b_i, other, dx, dz, f, prm, g_i, grad_i)
+        s0 += t[0]
+        s1 += t[1]
+        s2 += t[2]
+        s3 += t[3]
+        buf[_MU, k] = t[4]
+    mu = 0.0
+    for k in range(m):
+        if buf[_MU, k] > mu:
+            mu = buf[_MU, k]
+    return (s0, s1, s2, s3, mu)
+
+
+@hot
+def interact_lanes(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                   corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
+    """:func:`interact` with each row staged first, for the fast-math loops.
+
+    The same arguments and results. Each particle's row is done in two loops: the first
+    copies the pairs that count (within the support, kept by
+    :func:`backends.sph.pairs.interacts`) into a small scratch, contiguous by pair: the
+    neighbour's fields and dx, dz (and F_ij from the table); the second
+    (:func:`_lanes_sum`) calls the same pair function as :func:`interact` on the staged
+    values. The gather loop's indirect loads and per-pair branches keep the compiler
+    from using vector registers; the staged loop has neither, and with the fast-math
+    flags it runs four pairs at a time (AVX2). Sums come in another order, so the
+    results differ from :func:`interact`'s by round-off: the solver runs this loop with
+    the fast-math flavour only, where that order is not promised anyway.
+    """
+    mass, volume, rho, u, w, p = fields
+    blending, weight = blend
+    lap_g, dudx, dudz, dwdx, dwdz = lap
+    cand, ccount, radius, lx, lz, px, pz, kernel, h = pairs
+    nbr, dxs, dzs, count, fk = table
+    r2max = radius * radius
+    c_f = eq.kernel_factors(kernel, h)[1]
+    width = nbr.shape[1] if stored else cand.shape[1]
+    n = x.size
+    blocks = (n + LANE_BLOCK - 1) // LANE_BLOCK
+    for b in prange(blocks):
+        buf = np.empty((11, max(width, 1)))
+        for i in range(b * LANE_BLOCK, min(n, (b + 1) * LANE_BLOCK)):
+            rho_i = rho[i]
+            fluid_i = kind[i] == ids.FLUID
+            moves_i = moves[i] != 0
+            c_i = corrected and corr[i] == 1
+            own = (rho_i, p[i], u[i], w[i], fluid_i, moves_i)
+            b_i = (bmat[i, 0, 0], bmat[i, 0, 1], bmat[i, 1, 1])
+            g_i = (lap_g[i, 0], lap_g[i, 1], lap_g[i, 2])
+            grad_i = (dudx[i], dudz[i], dwdx[i], dwdz[i])
+            m = count[i] if stored else ccount[i]
+            kept = 0
+            for k in range(m):
+                f = 0.0
+                if stored:
+                    j = nbr[i, k]
+                    dx = float(dxs[i, k])
+                    dz = float(dzs[i, k])
+                    f = float(fk[i, k])
+                    near = True
+                else:
+                    j = cand[i, k]
+                    dx = minimum_image(x[i] - x[j], px, lx)
+                    dz = minimum_image(z[i] - z[j], pz, lz)
+                    near = dx * dx + dz * dz < r2max
+                fluid_j = kind[j] == ids.FLUID
+                if not (near and eq.interacts(fluid_i, fluid_j, include[j] != 0)):
+                    continue
+                buf[_F, kept] = f
+                buf[_M, kept] = mass[j]
+                buf[_V, kept] = volume[j]
+                buf[_RHO, kept] = rho[j]
+                buf[_P, kept] = p[j]
+                buf[_U, kept] = u[j]
+                buf[_W, kept] = w[j]
+                buf[_FLUID, kept] = 1.0 if fluid_j else 0.0
+                buf[_DX, kept] = dx
+                buf[_DZ, kept] = dz
+                kept += 1
+            acc = _lanes_sum(buf, kept, c_i, own, b_i, kernel, h, c_f, stored, prm, g_i,
+                             grad_i)
+            if blending and c_i and weight[i] < 1.0:
+                acc_s = _lanes_sum(buf, kept, False, own, b_i, kernel, h, c_f, stored, prm,
+                                   g_i, grad_i)
+                acc = eq.blend_sums(acc, acc_s, weight[i])
+            ax[i], az[i], drho[i], mu_i[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
+    return np.max(mu_i) if n > 0 else 0.0
+
+
+specialiser("interact_lanes")(_interact_fixed)

@@ -123,6 +123,23 @@ def specialise_loops(problem: Problem, mode: str) -> bool:
     return problem.n * steps >= SPECIALISE_WORK
 
 
+def staged_pairs(mode: str, fast: bool, stored: bool, diffusion: int) -> bool:
+    """Whether the interaction runs as :func:`.forces.interact_lanes` (each row staged,
+    the pairs in vector lanes) rather than the gather loop :func:`.forces.interact`
+    (scheme parameter ``pair_loop``): ``lanes``, ``gather``, or ``auto``: the staged
+    loop for the fast-math flavour's interaction from the Verlet candidates (the
+    standard scheme's) where no pair reaches the power of Fourtakas's hydrostatic ratio
+    (a library call would be made for every lane). Measured in one process
+    (``docs/performance.md``): 1.14-1.26x on the standard flume and Taylor-Green, but
+    0.92-1.07x where the pairs come from a stored table (the corrected scheme), whose
+    gather loop already reads contiguous rows."""
+    if mode not in ("auto", "gather", "lanes"):
+        raise ValueError(f"pair_loop must be auto, gather or lanes, not {mode!r}")
+    if mode != "auto":
+        return mode == "lanes"
+    return fast and not stored and diffusion != ids.DDT_FOURTAKAS
+
+
 def uses_fastmath(problem: Problem) -> bool:
     """Whether a run's loops are the fast-math flavour (scheme parameter ``fastmath``,
     ``on`` unless set; a spec from before the parameter existed has it at its default)."""
@@ -180,9 +197,13 @@ class Simulation(TimeLoop):
         #: the continuous switch of the operators at the free surface (``fs_blend``)
         self.blending = bool(self.corrected and problem.free_surface
                              and sp.get("fs_blend", 0.0) > 0.0)
-        self.interact = (self.k.specialised("interact", forces.interact_flags(
+        #: the staged interaction loop (``pair_loop``; :func:`staged_pairs`)
+        self.lanes = staged_pairs(sp.get("pair_loop", "auto"), self.k.fast, self.needs_table,
+                                  self.force_params.diffusion)
+        loop = "interact_lanes" if self.lanes else "interact"
+        self.interact = (self.k.specialised(loop, forces.interact_flags(
             self.needs_table, self.corrected, self.kernel, self.force_params,
-            self.blending)) if self.specialise else self.k.interact)
+            self.blending)) if self.specialise else getattr(self.k, loop))
         self.ev = Evaluation(n, dtype)
         self.weight = np.ones(n if self.blending else 1, dtype)
         self.corr = np.zeros(n, np.uint8)
@@ -243,7 +264,8 @@ class Simulation(TimeLoop):
         how many corrections it made."""
         out = {"neighbour_skin": self.skin, "neighbour_searches": self.table.builds,
                "specialised_loops": int(self.specialise),
-               "fastmath_loops": int(self.k.fast)}
+               "fastmath_loops": int(self.k.fast),
+               "pair_loop": "lanes" if self.lanes else "gather"}
         if self.sp.get("wall_guard", "none") != "none":
             out["wall_guard_corrections"] = int(self.wall_guard_corrections)
         return out

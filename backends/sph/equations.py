@@ -229,21 +229,41 @@ def hydrostatic_coefficients(gamma):
     return a, c2, c3, c4, c5
 
 
+def hydrostatic_series(eps, a, c2, c3, c4, c5):
+    """(1 + eps)^a - 1 as its binomial series to eps^5 (for |eps| < SERIES_EPS)."""
+    return eps * (a + eps * (c2 + eps * (c3 + eps * (c4 + eps * c5))))
+
+
 def hydrostatic_ratio(eps, a, c2, c3, c4, c5):
     """(1 + eps)^a - 1: its binomial series below |eps| = SERIES_EPS, the power above."""
     if abs(eps) < F(SERIES_EPS):
-        return eps * (a + eps * (c2 + eps * (c3 + eps * (c4 + eps * c5))))
+        return hydrostatic_series(eps, a, c2, c3, c4, c5)
     return (F(1.0) + eps) ** a - F(1.0)
 
 
+def series_reach(rho0, b_eos, g, radius):
+    """An upper bound of |eps| = rho0 |g . r_ij| / B over the pairs r_ij < radius (with a
+    margin for the rounding of g . r_ij, in float32 too): below SERIES_EPS every pair of
+    a run takes the series arm of :func:`hydrostatic_ratio` (``ids.DDT_FOURTAKAS_SERIES``)."""
+    return rho0 * g * radius / b_eos * (F(1.0) + F(1e-5))
+
+
 def diffusion_fourtakas(rho_i, rho_j, rho0, b_eos, gx, gz, dx, dz, series, f, r2, eta2,
-                        vol_j):
+                        vol_j, series_only):
     """Eq. (11), Fourtakas et al. (2019): rho_j - rho_i less its hydrostatic part
     rho0 [(1 + rho0 g . r_ji / B)^(1/gamma) - 1]; ``series`` from
-    :func:`hydrostatic_coefficients`."""
+    :func:`hydrostatic_coefficients`. ``series_only``: the caller knows that |eps| <
+    SERIES_EPS for this pair (:func:`series_reach`), so the series is taken without the
+    test, the arm :func:`hydrostatic_ratio` would take: the same number. Without the
+    power in reach a loop over pairs is free of calls, which lets the compiler run
+    several pairs at once in vector registers (``docs/performance.md``)."""
     a, c2, c3, c4, c5 = series
     ph = -rho0 * (gx * dx + gz * dz)  # rho0 g . (r_j - r_i)
-    drho_ji = rho_j - rho_i - rho0 * hydrostatic_ratio(ph / b_eos, a, c2, c3, c4, c5)
+    if series_only:
+        ratio = hydrostatic_series(ph / b_eos, a, c2, c3, c4, c5)
+    else:
+        ratio = hydrostatic_ratio(ph / b_eos, a, c2, c3, c4, c5)
+    drho_ji = rho_j - rho_i - rho0 * ratio
     return diffusion_molteni_eq11(drho_ji, f, r2, eta2, vol_j)
 
 

@@ -25,6 +25,9 @@ VISC_IDS = {"none": VISC_NONE, "artificial": VISC_ARTIFICIAL, "laminar": VISC_LA
 #: density diffusion (``scheme_params["ddt"]``)
 DDT_NONE, DDT_MOLTENI, DDT_FOURTAKAS = 0, 1, 2
 DDT_IDS = {"none": DDT_NONE, "molteni": DDT_MOLTENI, "fourtakas": DDT_FOURTAKAS}
+#: Fourtakas's term in a run where every pair's |eps| is below SERIES_EPS (the loops'
+#: code only, from :func:`diffusion_form`; not a choice of ``ddt``)
+DDT_FOURTAKAS_SERIES = 3
 
 #: the laminar viscosity term the loops use (from ``viscosity`` and ``laminar_form``)
 LAMINAR_NONE, LAMINAR_LO_SHAO, LAMINAR_CONSISTENT = 0, 1, 2
@@ -59,11 +62,16 @@ def laminar_form(visc: int, form: str) -> int:
     return LAMINAR_FORMS[form] if has_laminar(visc) else LAMINAR_NONE
 
 
-def diffusion_form(ddt: int, gx: float, gz: float) -> int:
+def diffusion_form(ddt: int, gx: float, gz: float, reach: float | None = None) -> int:
     """The density diffusion the loops compute: Fourtakas's hydrostatic part is zero
-    without gravity, so Fourtakas without gravity is Molteni and Colagrossi."""
+    without gravity, so Fourtakas without gravity is Molteni and Colagrossi. ``reach``,
+    where given, bounds |eps| over the run's pairs (``equations.series_reach``): below
+    SERIES_EPS no pair takes the power arm of the hydrostatic ratio, and the code is
+    DDT_FOURTAKAS_SERIES (the same numbers, a loop without the power)."""
     if ddt == DDT_FOURTAKAS and gx == 0.0 and gz == 0.0:
         return DDT_MOLTENI
+    if ddt == DDT_FOURTAKAS and reach is not None and reach < SERIES_EPS:
+        return DDT_FOURTAKAS_SERIES
     return ddt
 
 

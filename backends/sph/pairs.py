@@ -10,7 +10,8 @@ where B_i was not formed (Table 2, step 7); the standard scheme passes False.
 ``prm`` = (h, eta2, c0, rho0, B, alpha, nu, delta, gx, gz, artificial, laminar,
 diffusion, a, c2, c3, c4, c5, continuity): ``artificial`` switches eq. (10) on,
 ``laminar`` is an ``ids.LAMINAR_*`` code, ``diffusion`` an ``ids.DDT_*`` code
-(``ids.diffusion_form``), (a, c2 .. c5) Fourtakas's series
+(``ids.diffusion_form``: DDT_FOURTAKAS_SERIES is Fourtakas's term where no pair of the
+run reaches the power arm of its hydrostatic ratio), (a, c2 .. c5) Fourtakas's series
 (``equations.hydrostatic_coefficients``), ``continuity`` an ``ids.CONTINUITY_*`` code:
 with CONTINUITY_STANDARD a particle with the corrected operators still takes eq. (8)
 for its density rate (the corrected momentum eq. (17) is unchanged).
@@ -24,7 +25,8 @@ from .equations import (
     momentum_eq9, momentum_eq17, viscous_mu,
 )
 from .ids import (
-    CONTINUITY_STANDARD, DDT_FOURTAKAS, DDT_MOLTENI, LAMINAR_CONSISTENT, LAMINAR_LO_SHAO,
+    CONTINUITY_STANDARD, DDT_FOURTAKAS, DDT_FOURTAKAS_SERIES, DDT_MOLTENI, LAMINAR_CONSISTENT,
+    LAMINAR_LO_SHAO,
 )
 
 
@@ -78,9 +80,10 @@ def interaction_add(acc, corrected, own, b, other, dx, dz, f, prm, g_i, grad_i):
     if fluid_i and fluid_j:  # density diffusion between fluid particles only
         if diffusion == DDT_MOLTENI:
             diff += diffusion_molteni_eq11(rho_j - rho_i, f, r2, eta2, vol_j)
-        elif diffusion == DDT_FOURTAKAS:
+        elif diffusion == DDT_FOURTAKAS or diffusion == DDT_FOURTAKAS_SERIES:
             diff += diffusion_fourtakas(rho_i, rho_j, rho0, b_eos, gx, gz, dx, dz,
-                                        (a, c2, c3, c4, c5), f, r2, eta2, vol_j)
+                                        (a, c2, c3, c4, c5), f, r2, eta2, vol_j,
+                                        diffusion == DDT_FOURTAKAS_SERIES)
     if moves_i:
         if corrected:
             tx, tz = momentum_eq17(vol_j, p_i, p_j, rho_i, cgx, cgz)
