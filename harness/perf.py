@@ -169,7 +169,10 @@ def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
            "threads": _threads_used(a), "external": external,
            # numba_parallel's OpenMP wait policy (spinning or sleeping threads: up to 1.6x
            # apart on two threads); empty for a backend that does not record one
-           "omp_wait_policy": str(a.get("omp_wait_policy", ""))}
+           "omp_wait_policy": str(a.get("omp_wait_policy", "")),
+           # the numba backends' interaction loop (gather or staged lanes: 1.14-1.26x apart
+           # on the standard scheme); empty for a backend that records none
+           "pair_loop": str(a.get("pair_loop", ""))}
     if external:
         solver = float(a[ENGINE_SOLVER_TIME])
         gencase = float(a.get("engine_gencase_wall_time", 0.0) or 0.0)
@@ -274,6 +277,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     reason = np.full(shape, "", dtype=object)
     source = np.full(shape, "", dtype=object)
     policy = np.full(shape, "", dtype=object)
+    loop = np.full(shape, "", dtype=object)
     for (b, s), why in refused.items():
         status[names.index(b), :, schemes.index(s), :] = "refused"
         reason[names.index(b), :, schemes.index(s), :] = why
@@ -319,6 +323,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
                             status[idx] = top["status"]
                             source[idx] = "engine log" if top["external"] else "harness"
                             policy[idx] = top["omp_wait_policy"]
+                            loop[idx] = top["pair_loop"]
                             if progress is not None:
                                 progress(b, s, v, {**top, "threads_requested": t})
 
@@ -383,6 +388,10 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "long_name": "OpenMP wait policy of the run's threads (active: spinning, passive: "
                      "sleeping between parallel regions); empty where the backend records "
                      "none"})
+    data["pair_loop"] = (dims, loop.astype(str), {
+        "long_name": "the interaction loop of the run (gather: one loop, a branch per pair; "
+                     "lanes: each row staged, the pairs in vector registers); empty where "
+                     "the backend records none"})
     data["speedup"] = (dims, speedup, {"units": "1", "long_name":
                                        f"time per step of {names[0]} / time per step"})
     data["thread_speedup"] = (dims, thread_speedup, {

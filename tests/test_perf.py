@@ -37,6 +37,10 @@ def test_perf_file_plots_and_report(tmp_path):
     assert {str(v).lower() for v in pol.sel(backend="numba_parallel").values.ravel()} <= {
         "active", "passive"}
     assert (pol.sel(backend="numba").values == "").all()
+    # and each point its interaction loop: staged for the standard scheme's fast loops
+    loop = ds["pair_loop"]
+    assert (loop.sel(scheme="standard").values == "lanes").all()
+    assert (loop.sel(scheme="corrected").values == "gather").all()
     # in-process: the throughput is over the wall time of the run, no start-up apart
     np.testing.assert_allclose(ds["solver_time"].values, ds["wall_time"].values)
     assert np.isnan(ds["time_startup"].values).all()
