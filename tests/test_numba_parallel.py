@@ -114,6 +114,21 @@ def test_wait_policy_spins_only_where_the_threads_fit_beside_the_load():
     assert choose_wait_policy(3.5, cpus=4, threads=2) == "passive"
 
 
+def test_an_active_policy_spins_for_a_bounded_time_unless_told():
+    from backends.numba_parallel import ACTIVE_SPIN_COUNT, bounded_spin
+
+    assert bounded_spin({"OMP_WAIT_POLICY": "active"}) == {
+        "GOMP_SPINCOUNT": str(ACTIVE_SPIN_COUNT)}
+    assert bounded_spin({"OMP_WAIT_POLICY": "ACTIVE"}) == {
+        "GOMP_SPINCOUNT": str(ACTIVE_SPIN_COUNT)}
+    assert bounded_spin({"OMP_WAIT_POLICY": "passive"}) == {}
+    assert bounded_spin({}) == {}
+    assert bounded_spin({"OMP_WAIT_POLICY": "active", "GOMP_SPINCOUNT": "infinite"}) == {}
+    # this process: whatever the policy, an active one came with its bound (or the user's)
+    if os.environ.get("OMP_WAIT_POLICY", "").lower() == "active":
+        assert "GOMP_SPINCOUNT" in os.environ
+
+
 def test_the_load_is_read_from_the_tasks_running_now():
     from backends.numba_parallel import others_running_now, running_in_loadavg
 

@@ -62,11 +62,32 @@ def others_running_now(samples: int = 5, interval: float = 0.01) -> float | None
     return max(0.0, statistics.median(counts) - 1.0)
 
 
+#: GOMP_SPINCOUNT set with an ``active`` policy (unless given): libgomp's own figure is
+#: about 1e5 spins per ms, so idle threads spin ~30 ms, far longer than the gaps between a
+#: step's parallel regions (under a millisecond), then sleep. ``active`` alone means 3e10
+#: spins, about five minutes: measured, after numba_parallel's points of a ``perf`` run the
+#: idle worker thread kept spinning while DualSPHysics ran as a child process, which then
+#: took 3x longer on two threads than on one (``docs/performance.md``)
+ACTIVE_SPIN_COUNT = 3_000_000
+
+
+def bounded_spin(env) -> dict:
+    """The variables to add to ``env`` so that an ``active`` wait policy spins for a
+    bounded time (:data:`ACTIVE_SPIN_COUNT`): ``{"GOMP_SPINCOUNT": ...}`` where the
+    policy is active and no spin count is given, else nothing."""
+    if env.get("OMP_WAIT_POLICY", "").strip().lower() != "active":
+        return {}
+    if "GOMP_SPINCOUNT" in env:
+        return {}
+    return {"GOMP_SPINCOUNT": str(ACTIVE_SPIN_COUNT)}
+
+
 def _set_wait_policy() -> None:
     """Choose the policy once, at import, before any parallel region has run (libgomp
     reads it when it starts), from the tasks running now (:func:`others_running_now`;
     the 1-minute load average where that is not available); an OMP_WAIT_POLICY already
-    set is left alone."""
+    set is left alone. An ``active`` policy, chosen or given, spins for a bounded time
+    (:func:`bounded_spin`) unless GOMP_SPINCOUNT is set."""
     if "OMP_WAIT_POLICY" not in os.environ:
         import numba
 
@@ -79,6 +100,7 @@ def _set_wait_policy() -> None:
         cpus = os.cpu_count() or 1
         os.environ["OMP_WAIT_POLICY"] = choose_wait_policy(
             load, cpus, min(cpus, numba.config.NUMBA_NUM_THREADS))
+    os.environ.update(bounded_spin(os.environ))
 
 
 _set_wait_policy()
@@ -116,6 +138,7 @@ class NumbaParallelBackend(NumbaBackend):
             numba.set_num_threads(before)
         ds.attrs.update(threads=threads, threading_layer=_layer(), sorts=sim.sorts,
                         omp_wait_policy=os.environ.get("OMP_WAIT_POLICY", ""),
+                        gomp_spincount=os.environ.get("GOMP_SPINCOUNT", ""),
                         precision=str(np.dtype(dtype)))
         return ds
 
