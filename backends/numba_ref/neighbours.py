@@ -247,15 +247,18 @@ def compact_table(x, z, radius, lx, lz, px, pz, kernel, h, with_w, cand, ccount,
                     nbr[i, k] = j
                     dxs[i, k] = dx
                     dzs[i, k] = dz
-                    # r from the stored values, in the table's float type
-                    a = dxs[i, k]
-                    b = dzs[i, k]
-                    r = np.sqrt(a * a + b * b)
-                    if with_w:
-                        wk[i, k] = eq.kernel_w_with(kernel, r, h, c_w)
-                    fk[i, k] = eq.kernel_f_with(kernel, r, h, c_f)
                 k += 1
         counts[i] = k
+        # the kernel values over the row just written, in a loop of its own: no branch
+        # and contiguous rows, so the compiler runs it in vector registers (the same
+        # arithmetic per pair: r from the stored values, in the table's float type)
+        for q in range(min(k, stride)):
+            a = dxs[i, q]
+            b = dzs[i, q]
+            r = np.sqrt(a * a + b * b)
+            if with_w:
+                wk[i, q] = eq.kernel_w_with(kernel, r, h, c_w)
+            fk[i, q] = eq.kernel_f_with(kernel, r, h, c_f)
     return np.max(counts) if n > 0 else 0
 
 
