@@ -103,7 +103,9 @@ class Evaluation:
 #: compile events on a 2-core machine running two other processes, 8-12 s for the exact
 #: serial flavour, 7-44 s for the fast-math one (the standard scheme's the slowest), 28-33 s
 #: for the exact parallel one and 72-81 s for the fast-math parallel one, against 5-7 s
-#: (serial) and 15-25 s (parallel) for the generic loops
+#: (serial) and 15-25 s (parallel) for the generic loops; on the idle machine, with the
+#: series-only diffusion, the standard scheme's fast-math serial interaction took 4.3 s
+#: (gather) and 9.5 s (staged, ``pair_loop``)
 SPECIALISE_WORK = 2e7
 
 
