@@ -142,6 +142,18 @@ def _threads_used(a: Mapping[str, Any]) -> float:
     return 1.0
 
 
+#: run attributes a perf point keeps as text, with their long names: settings that move a
+#: timing, so a perf file says which each point ran with
+RECORDED_TEXT = {
+    # numba_parallel's (spinning or sleeping threads: up to 1.6x apart on two threads)
+    "omp_wait_policy": "OpenMP wait policy of the run's threads (active: spinning, "
+                       "passive: sleeping between parallel regions)",
+    # the numba backends' (gather or staged lanes: 1.14-1.26x apart on the standard scheme)
+    "pair_loop": "the interaction loop of the run (gather: one loop, a branch per pair; "
+                 "lanes: each row staged, the pairs in vector registers)",
+}
+
+
 def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
     be = get_backend(backend)
     ok, why = be.available()
@@ -167,12 +179,7 @@ def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
            "max_rss": float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024.0,
            "load_1min": load, "status": str(a.get("status", "ok")),
            "threads": _threads_used(a), "external": external,
-           # numba_parallel's OpenMP wait policy (spinning or sleeping threads: up to 1.6x
-           # apart on two threads); empty for a backend that does not record one
-           "omp_wait_policy": str(a.get("omp_wait_policy", "")),
-           # the numba backends' interaction loop (gather or staged lanes: 1.14-1.26x apart
-           # on the standard scheme); empty for a backend that records none
-           "pair_loop": str(a.get("pair_loop", ""))}
+           **{k: str(a.get(k, "")) for k in RECORDED_TEXT}}
     if external:
         solver = float(a[ENGINE_SOLVER_TIME])
         gencase = float(a.get("engine_gencase_wall_time", 0.0) or 0.0)
@@ -276,8 +283,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     status = np.full(shape, "", dtype=object)
     reason = np.full(shape, "", dtype=object)
     source = np.full(shape, "", dtype=object)
-    policy = np.full(shape, "", dtype=object)
-    loop = np.full(shape, "", dtype=object)
+    recorded = {k: np.full(shape, "", dtype=object) for k in RECORDED_TEXT}
     for (b, s), why in refused.items():
         status[names.index(b), :, schemes.index(s), :] = "refused"
         reason[names.index(b), :, schemes.index(s), :] = why
@@ -322,8 +328,8 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
                                 num[k][idx] = top[k]
                             status[idx] = top["status"]
                             source[idx] = "engine log" if top["external"] else "harness"
-                            policy[idx] = top["omp_wait_policy"]
-                            loop[idx] = top["pair_loop"]
+                            for k in RECORDED_TEXT:
+                                recorded[k][idx] = top[k]
                             if progress is not None:
                                 progress(b, s, v, {**top, "threads_requested": t})
 
@@ -384,14 +390,9 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     data["timing_source"] = (dims, source.astype(str), {
         "long_name": "harness: the backend's run timed in this process; engine log: the "
                      "external engine's own steps and solver time"})
-    data["omp_wait_policy"] = (dims, policy.astype(str), {
-        "long_name": "OpenMP wait policy of the run's threads (active: spinning, passive: "
-                     "sleeping between parallel regions); empty where the backend records "
-                     "none"})
-    data["pair_loop"] = (dims, loop.astype(str), {
-        "long_name": "the interaction loop of the run (gather: one loop, a branch per pair; "
-                     "lanes: each row staged, the pairs in vector registers); empty where "
-                     "the backend records none"})
+    for k, long_name in RECORDED_TEXT.items():
+        data[k] = (dims, recorded[k].astype(str),
+                   {"long_name": f"{long_name}; empty where the backend records none"})
     data["speedup"] = (dims, speedup, {"units": "1", "long_name":
                                        f"time per step of {names[0]} / time per step"})
     data["thread_speedup"] = (dims, thread_speedup, {
