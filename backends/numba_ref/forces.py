@@ -226,6 +226,9 @@ def interact_lanes(pairs, table, stored, x, z, fields, kind, moves, include, cor
     for b in prange(blocks):
         buf = np.empty((11, max(width, 1)))
         for i in range(b * LANE_BLOCK, min(n, (b + 1) * LANE_BLOCK)):
+            # i's own values and, below, the pair's offset as interact and _pair make them,
+            # written out again: shared through numba-inlined helpers they were rejected by
+            # the parallel array analysis or made the gather loop 4-5x slower (measured)
             rho_i = rho[i]
             fluid_i = kind[i] == ids.FLUID
             moves_i = moves[i] != 0
