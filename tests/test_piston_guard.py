@@ -237,3 +237,32 @@ def test_the_sorted_parallel_backend_guards_and_checks_like_the_reference():
     i = _pushed(pb)
     ds = SortedSimulation(pb, sort_every=1).run()
     assert ds.attrs["reason"].startswith(f"fluid particle {i} is inside the piston")
+
+
+def test_the_near_cells_are_those_within_one_cell_of_a_boundary_particle():
+    """bin_boundary's near[c] (the guard and the check skip a fluid particle whose cell
+    has it 0) is 1 exactly where c or one of its eight neighbours holds a boundary
+    particle of the linked lists, on a flume whose piston has moved."""
+    pb = _problem(ramp=0.0)
+    sim = Simulation(pb)
+    for _ in range(5):
+        sim.step(1.0)
+    c = sim.bin_walls(sim.x, sim.z)
+    ncx, ncz = c["ncx"], c["ncz"]
+    occupied = (c["head"] >= 0).reshape(ncz, ncx)
+    dilated = np.zeros((ncz + 2, ncx + 2), bool)
+    for oz in range(3):
+        for ox in range(3):
+            dilated[oz:oz + ncz, ox:ox + ncx] |= occupied
+    expect = dilated[1:-1, 1:-1].ravel()
+    assert occupied.any() and not expect.all()
+    np.testing.assert_array_equal(c["near"] == 1, expect)
+    # and every boundary particle sits in an occupied cell of the lists
+    bound = np.flatnonzero(sim.kind != FLUID)
+    listed = set()
+    for head in c["head"][c["head"] >= 0]:
+        j = int(head)
+        while j >= 0:
+            listed.add(j)
+            j = int(sim.wall_next[j])
+    assert listed == set(bound.tolist())

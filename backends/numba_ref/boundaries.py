@@ -204,18 +204,27 @@ def first_layer(x, z, kind, normal_x, normal_z, dp):
 
 
 @hot(serial=True)
-def bin_boundary(x, z, kind, x0, z0, cell, ncx, ncz, head, nxt):
+def bin_boundary(x, z, kind, x0, z0, cell, ncx, ncz, head, nxt, near):
     """A linked cell list of the boundary particles, cells of side ``cell`` from (x0, z0):
     head[c] is the first boundary particle in cell c = iz ncx + ix, nxt[i] the next one
-    (-1 ends a list); particles off the grid are clamped into its edge cells."""
+    (-1 ends a list); particles off the grid are clamped into its edge cells. near[c] = 1
+    where a boundary particle is in c or one of its eight neighbours, so that the guard
+    and the wall check pass over a fluid particle far from every wall after one load
+    (most of them: in one process on case4 at dp 0.04 the two loops took ~25 ns per
+    fluid particle going over the nine cells' lists)."""
     for c in range(head.size):
         head[c] = -1
+        near[c] = 0
     for i in range(x.size):
         if kind[i] == FLUID:
             continue
         c = _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
         nxt[i] = head[c]
         head[c] = i
+        cx, cz = c % ncx, c // ncx
+        for oz in range(max(cz - 1, 0), min(cz + 2, ncz)):
+            for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):
+                near[oz * ncx + ox] = 1
 
 
 @njit(inline="always")
@@ -227,7 +236,7 @@ def _cell_of(x, z, x0, z0, cell, ncx, ncz):
 
 @hot
 def wall_guard(x, z, u, w, kind, outer, normal_x, normal_z, half, x0, z0, cell, ncx, ncz,
-               head, nxt, moved):
+               head, nxt, near, moved):
     """The kinematic no-penetration guard (``wall_guard = kinematic``): every fluid particle
     in the cell of a first-layer boundary particle (behind that wall's face) goes back onto
     the face, its velocity relative to the wall losing its part into the wall
@@ -243,6 +252,8 @@ def wall_guard(x, z, u, w, kind, outer, normal_x, normal_z, half, x0, z0, cell, 
             continue
         xi, zi, ui, wi = x[i], z[i], u[i], w[i]
         c = _cell_of(xi, zi, x0, z0, cell, ncx, ncz)
+        if near[c] == 0:  # no boundary particle in the nine cells
+            continue
         cx, cz = c % ncx, c // ncx
         for oz in range(max(cz - 1, 0), min(cz + 2, ncz)):
             for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):
@@ -261,7 +272,7 @@ def wall_guard(x, z, u, w, kind, outer, normal_x, normal_z, half, x0, z0, cell, 
 
 @hot
 def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0, cell, ncx,
-                 ncz, head, nxt, flag):
+                 ncz, head, nxt, near, flag):
     """flag[i] = 1 for a fluid particle behind the piston (x < ``back``, its back face, and
     z < ``top``, its top; ``back`` = -inf without a piston), 1 + kind_j for one inside a
     wall (more than half a spacing behind the face of boundary particle j's wall:
@@ -276,6 +287,8 @@ def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0,
             flag[i] = 1
             continue
         c = _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
+        if near[c] == 0:
+            continue
         cx, cz = c % ncx, c // ncx
         for oz in range(max(cz - 1, 0), min(cz + 2, ncz)):
             for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):

@@ -49,7 +49,7 @@ from harness.problem import FLUID, KIND_NAMES, PISTON, Problem
 from backends.sph import equations, ids
 from backends.sph.ids import WALL_DEN_MIN
 
-from . import boundaries, forces, operators
+from . import boundaries, eos, forces, operators
 from .compile import Kernels, reference_kernels
 from .neighbours import VerletList, neighbour_skin
 
@@ -206,6 +206,8 @@ class Simulation(TimeLoop):
         self.interact = (self.k.specialised(loop, forces.interact_flags(
             self.needs_table, self.corrected, self.kernel, self.force_params,
             self.blending)) if self.specialise else getattr(self.k, loop))
+        #: eq. (7)'s power by multiplications in the fast-math loops (eos.whole_exponent)
+        self.eos_whole = eos.whole_exponent(self.gamma, self.k.fast)
         self.ev = Evaluation(n, dtype)
         self.weight = np.ones(n if self.blending else 1, dtype)
         self.corr = np.zeros(n, np.uint8)
@@ -343,7 +345,8 @@ class Simulation(TimeLoop):
             self.k.laplacian_weights(tab.nbr, tab.dx, tab.dz, tab.count, self.fk, volume,
                                      self.include, self.h, ev.lap_norm)
         t2 = time.perf_counter()
-        self.k.pressure(rho, pb.rho0, self.c0, self.gamma, self.sp["background_pressure"], ev.p)
+        self.k.pressure(rho, pb.rho0, self.c0, self.gamma, self.sp["background_pressure"], ev.p,
+                        self.eos_whole)
         if self.wall_eq18:  # Table 2, step 3
             a_piston = self.piston.acceleration(t) if self.piston is not None else 0.0
             self.k.wall_pressure(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk,
@@ -519,14 +522,15 @@ class Simulation(TimeLoop):
         top = (float(pb.z[pb.kind == PISTON].max()) + 0.5 * pb.dp if self.piston is not None
                else -math.inf)
         cells = dict(x0=float(d.xmin), z0=float(d.zmin), cell=cell, ncx=ncx, ncz=ncz,
-                     head=np.full(ncx * ncz, -1, np.int64), top=top)
+                     head=np.full(ncx * ncz, -1, np.int64), near=np.zeros(ncx * ncz, np.uint8),
+                     top=top)
         self._wall_cells = cells
         return cells
 
     def bin_walls(self, x, z) -> dict:
         c = self.wall_cells()
         self.k.bin_boundary(x, z, self.kind, c["x0"], c["z0"], c["cell"], c["ncx"], c["ncz"],
-                            c["head"], self.wall_next)
+                            c["head"], self.wall_next, c["near"])
         return c
 
     def guard_walls(self, x, z, u, w) -> None:
@@ -538,7 +542,7 @@ class Simulation(TimeLoop):
         self._walls_binned = True
         self.k.wall_guard(x, z, u, w, self.kind, self.wall_outer, self.wall_nx, self.wall_nz,
                           0.5 * self.pb.dp, c["x0"], c["z0"], c["cell"], c["ncx"], c["ncz"],
-                          c["head"], self.wall_next, self.wall_flag)
+                          c["head"], self.wall_next, c["near"], self.wall_flag)
         self.wall_guard_corrections += int(np.count_nonzero(self.wall_flag))
 
     def check_walls(self, t: float) -> None:
@@ -550,7 +554,7 @@ class Simulation(TimeLoop):
         self.k.inside_walls(self.x, self.z, self.kind, self.wall_outer, self.wall_nx,
                             self.wall_nz, 0.5 * self.pb.dp, back, c["top"], c["x0"], c["z0"],
                             c["cell"], c["ncx"], c["ncz"], c["head"], self.wall_next,
-                            self.wall_flag)
+                            c["near"], self.wall_flag)
         bad = np.flatnonzero(self.wall_flag)
         if bad.size:
             i = int(bad[np.argmin(self.index[bad])])
@@ -570,7 +574,7 @@ class Simulation(TimeLoop):
     def snapshot(self) -> dict[str, np.ndarray]:
         p = np.empty_like(self.rho)
         self.k.pressure(self.rho, self.pb.rho0, self.c0, self.gamma,
-                        self.sp["background_pressure"], p)
+                        self.sp["background_pressure"], p, self.eos_whole)
         if self.wall_eq18:  # boundary pressure of the last force evaluation, eq. (18)
             p[self.bound] = self.ev.p[self.bound]
         return {name: self.in_problem_order(a) for name, a in (
