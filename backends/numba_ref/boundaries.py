@@ -221,10 +221,18 @@ def bin_boundary(x, z, kind, x0, z0, cell, ncx, ncz, head, nxt, near):
         c = _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
         nxt[i] = head[c]
         head[c] = i
-        cx, cz = c % ncx, c // ncx
-        for oz in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):
+        z_lo, z_hi, x_lo, x_hi = _block_of(c, ncx, ncz)
+        for oz in range(z_lo, z_hi):
+            for ox in range(x_lo, x_hi):
                 near[oz * ncx + ox] = 1
+
+
+@njit(inline="always")
+def _block_of(c, ncx, ncz):
+    """(first row, row past the last, first column, column past the last) of the cells
+    within one cell of cell c = iz ncx + ix, clipped to the grid."""
+    cx, cz = c % ncx, c // ncx
+    return max(cz - 1, 0), min(cz + 2, ncz), max(cx - 1, 0), min(cx + 2, ncx)
 
 
 @njit(inline="always")
@@ -254,9 +262,9 @@ def wall_guard(x, z, u, w, kind, outer, normal_x, normal_z, half, x0, z0, cell, 
         c = _cell_of(xi, zi, x0, z0, cell, ncx, ncz)
         if near[c] == 0:  # no boundary particle in the nine cells
             continue
-        cx, cz = c % ncx, c // ncx
-        for oz in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):
+        z_lo, z_hi, x_lo, x_hi = _block_of(c, ncx, ncz)
+        for oz in range(z_lo, z_hi):
+            for ox in range(x_lo, x_hi):
                 j = head[oz * ncx + ox]
                 while j >= 0:
                     if outer[j] & FACE:
@@ -289,9 +297,9 @@ def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0,
         c = _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
         if near[c] == 0:
             continue
-        cx, cz = c % ncx, c // ncx
-        for oz in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            for ox in range(max(cx - 1, 0), min(cx + 2, ncx)):
+        z_lo, z_hi, x_lo, x_hi = _block_of(c, ncx, ncz)
+        for oz in range(z_lo, z_hi):
+            for ox in range(x_lo, x_hi):
                 j = head[oz * ncx + ox]
                 while j >= 0 and flag[i] == 0:
                     dn, dt = eq.wall_offset(x[i] - x[j], z[i] - z[j], normal_x[j],
