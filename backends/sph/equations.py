@@ -9,7 +9,9 @@ maps each equation of the paper to its function here). Rules of this module:
 * a function only reads its arguments and calls other functions of this module;
 * each expression keeps the order of operations of the loops it came from (a term
   the caller subtracts is returned as the product the caller subtracted), so the
-  compiled backends are bit-for-bit what they were.
+  compiled backends were bit-for-bit what they had been; one change of arithmetic
+  since, made for speed: the pair terms share one reciprocal of r^2 + eta^2
+  (:func:`pair_reciprocal`), which moved every backend's results by round-off.
 
 Pair quantities follow DualSPHysics: dx = x_i - x_j, dz = z_i - z_j, r2 = dx^2 + dz^2,
 f = F_ij = (1/r) dW/dr, so grad_i W_ij = f (dx, dz); v_ij = v_i - v_j = (vx, vz);
@@ -160,9 +162,18 @@ def concentration_add(g, vol_j, fk, dx, dz):
 
 # -- the pair terms of continuity and momentum -----------------------------------------
 
-def viscous_mu(h, vdotr, r2, eta2):
-    """mu_ij = h v_ij . r_ij / (r_ij^2 + eta^2) (eq. (10); the time step's max)."""
-    return h * vdotr / (r2 + eta2)
+def pair_reciprocal(r2, eta2):
+    """1 / (r_ij^2 + eta^2): the denominator that mu_ij (eq. (10)), the diffusion term
+    (eq. (11)) and the laminar terms share, made once per pair and passed to them as
+    ``inv_d`` (one division where there were two or three; the compiler did not merge
+    them, as they sit in different branches)."""
+    return F(1.0) / (r2 + eta2)
+
+
+def viscous_mu(h, vdotr, inv_d):
+    """mu_ij = h v_ij . r_ij / (r_ij^2 + eta^2) (eq. (10); the time step's max), with
+    ``inv_d`` = :func:`pair_reciprocal`."""
+    return h * vdotr * inv_d
 
 
 def continuity_eq8(vol_j, vx, vz, gx, gz):
@@ -196,19 +207,20 @@ def artificial_viscosity_eq10(alpha, c0, mu, vdotr, rho_i, rho_j, m_j, gwx, gwz)
     return F(0.0), F(0.0)
 
 
-def laminar_lo_shao(nu, m_j, f, r2, eta2, rho_i, rho_j, vx, vz):
+def laminar_lo_shao(nu, m_j, f, r2, inv_d, rho_i, rho_j, vx, vz):
     """Lo and Shao (2002): 4 nu m_j (r_ij . grad_i W_ij) v_ij / ((rho_i + rho_j)(r^2 + eta^2))
-    (added)."""
-    lam = F(4.0) * nu * m_j * (f * r2) / ((rho_i + rho_j) * (r2 + eta2))
+    (added); ``inv_d`` = :func:`pair_reciprocal`."""
+    lam = F(4.0) * nu * m_j * (f * r2) * inv_d / (rho_i + rho_j)
     return lam * vx, lam * vz
 
 
-def laminar_consistent(nu, vol_j, f, r2, eta2, dx, dz, vx, vz, g_i, grad_i):
+def laminar_consistent(nu, vol_j, f, inv_d, dx, dz, vx, vz, g_i, grad_i):
     """The consistent Laplacian (added): nu c_ij (g_i . m_ij) [v_j - v_i - (r_ji . grad) v_i],
-    g_i from :func:`laplacian_solve`, grad_i = (du/dx, du/dz, dw/dx, dw/dz) at i."""
+    g_i from :func:`laplacian_solve`, grad_i = (du/dx, du/dz, dw/dx, dw/dz) at i,
+    ``inv_d`` = :func:`pair_reciprocal`."""
     l0, l1, l2 = g_i
     dudx, dudz, dwdx, dwdz = grad_i
-    lam = (F(2.0) * nu * vol_j * (-f) / (r2 + eta2)
+    lam = (F(2.0) * nu * vol_j * (-f) * inv_d
            * (l0 * dx * dx + F(2.0) * l1 * dx * dz + l2 * dz * dz))
     # v_j - v_i - (r_ji . grad) v_i, r_ji = -(dx, dz)
     return lam * (-vx + dx * dudx + dz * dudz), lam * (-vz + dx * dwdx + dz * dwdz)
@@ -221,10 +233,11 @@ def density_rate(rho_i, continuity, diffusion, delta, h, c0):
 
 # -- density diffusion, eq. (11) -------------------------------------------------------
 
-def diffusion_molteni_eq11(drho_ji, f, r2, eta2, vol_j):
+def diffusion_molteni_eq11(drho_ji, f, r2, inv_d, vol_j):
     """Eq. (11), Molteni and Colagrossi: (rho_j - rho_i) (r_ji . grad_i W_ij) /
-    (r^2 + eta^2) V_j, with r_ji . grad_i W_ij = -f r^2."""
-    return drho_ji * (-f * r2) / (r2 + eta2) * vol_j
+    (r^2 + eta^2) V_j, with r_ji . grad_i W_ij = -f r^2 and ``inv_d`` =
+    :func:`pair_reciprocal`."""
+    return drho_ji * (-f * r2) * inv_d * vol_j
 
 
 def hydrostatic_coefficients(gamma):
@@ -256,7 +269,7 @@ def series_reach(rho0, b_eos, g, radius):
     return rho0 * g * radius / b_eos * (F(1.0) + F(1e-5))
 
 
-def diffusion_fourtakas(rho_i, rho_j, rho0, b_eos, gx, gz, dx, dz, series, f, r2, eta2,
+def diffusion_fourtakas(rho_i, rho_j, rho0, b_eos, gx, gz, dx, dz, series, f, r2, inv_d,
                         vol_j, series_only):
     """Eq. (11), Fourtakas et al. (2019): rho_j - rho_i less its hydrostatic part
     rho0 [(1 + rho0 g . r_ji / B)^(1/gamma) - 1]; ``series`` from
@@ -272,7 +285,7 @@ def diffusion_fourtakas(rho_i, rho_j, rho0, b_eos, gx, gz, dx, dz, series, f, r2
     else:
         ratio = hydrostatic_ratio(ph / b_eos, a, c2, c3, c4, c5)
     drho_ji = rho_j - rho_i - rho0 * ratio
-    return diffusion_molteni_eq11(drho_ji, f, r2, eta2, vol_j)
+    return diffusion_molteni_eq11(drho_ji, f, r2, inv_d, vol_j)
 
 
 # -- the consistent Laplacian -----------------------------------------------------------

@@ -22,7 +22,7 @@ from __future__ import annotations
 from .equations import (
     F, apply_b, artificial_viscosity_eq10, continuity_eq8, continuity_eq16, density_rate,
     diffusion_fourtakas, diffusion_molteni_eq11, laminar_consistent, laminar_lo_shao,
-    momentum_eq9, momentum_eq17, viscous_mu,
+    momentum_eq9, momentum_eq17, pair_reciprocal, viscous_mu,
 )
 from .ids import (
     CONTINUITY_STANDARD, DDT_FOURTAKAS, DDT_FOURTAKAS_SERIES, DDT_MOLTENI, LAMINAR_CONSISTENT,
@@ -63,7 +63,8 @@ def interaction_add(acc, corrected, own, b, other, dx, dz, f, prm, g_i, grad_i):
     vx = u_i - u_j
     vz = w_i - w_j
     vdotr = vx * dx + vz * dz
-    mu = viscous_mu(h, vdotr, r2, eta2)
+    inv_d = pair_reciprocal(r2, eta2)
+    mu = viscous_mu(h, vdotr, inv_d)
     if abs(mu) > mu_max:
         mu_max = abs(mu)
     gwx = f * dx
@@ -79,10 +80,10 @@ def interaction_add(acc, corrected, own, b, other, dx, dz, f, prm, g_i, grad_i):
         dr += continuity_eq8(vol_j, vx, vz, gwx, gwz)
     if fluid_i and fluid_j:  # density diffusion between fluid particles only
         if diffusion == DDT_MOLTENI:
-            diff += diffusion_molteni_eq11(rho_j - rho_i, f, r2, eta2, vol_j)
+            diff += diffusion_molteni_eq11(rho_j - rho_i, f, r2, inv_d, vol_j)
         elif diffusion == DDT_FOURTAKAS or diffusion == DDT_FOURTAKAS_SERIES:
             diff += diffusion_fourtakas(rho_i, rho_j, rho0, b_eos, gx, gz, dx, dz,
-                                        (a, c2, c3, c4, c5), f, r2, eta2, vol_j,
+                                        (a, c2, c3, c4, c5), f, r2, inv_d, vol_j,
                                         diffusion == DDT_FOURTAKAS_SERIES)
     if moves_i:
         if corrected:
@@ -97,11 +98,11 @@ def interaction_add(acc, corrected, own, b, other, dx, dz, f, prm, g_i, grad_i):
             acx -= tx
             acz -= tz
         if laminar == LAMINAR_CONSISTENT:
-            tx, tz = laminar_consistent(nu, vol_j, f, r2, eta2, dx, dz, vx, vz, g_i, grad_i)
+            tx, tz = laminar_consistent(nu, vol_j, f, inv_d, dx, dz, vx, vz, g_i, grad_i)
             acx += tx
             acz += tz
         elif laminar == LAMINAR_LO_SHAO:
-            tx, tz = laminar_lo_shao(nu, m_j, f, r2, eta2, rho_i, rho_j, vx, vz)
+            tx, tz = laminar_lo_shao(nu, m_j, f, r2, inv_d, rho_i, rho_j, vx, vz)
             acx += tx
             acz += tz
     return acx, acz, dr, diff, mu_max
