@@ -319,6 +319,40 @@ def test_shifting_is_off_at_the_free_surface_and_tangential_next_to_it():
     np.testing.assert_array_equal(sz[far], cgz[far])
 
 
+def test_shifting_gradient_sums_in_each_rows_order():
+    """The surface normal's sums, made from the free-surface rows (a scatter), are the
+    bits a gather over each particle's own row in its order gives: the table is
+    symmetric and its rows ascend, which the scatter relies on."""
+    pb, sim = _evaluated(_spec("corrected", dp=0.05))
+    tab, ev = sim.table, sim.ev
+    rows = [list(tab.nbr[i, :tab.count[i]]) for i in range(pb.n)]
+    assert all(r == sorted(r) for r in rows)
+    pairs = {(i, j) for i in range(pb.n) for j in rows[i]}
+    assert all((j, i) in pairs for i, j in pairs)
+    rng = np.random.default_rng(11)
+    cgx = ev.cgx + 1e-3 * rng.normal(size=pb.n)  # sums whose order shows in the bits
+    cgz = ev.cgz + 1e-3 * rng.normal(size=pb.n)
+    sx, sz = np.empty(pb.n), np.empty(pb.n)
+    boundaries.shifting_gradient(tab.nbr, tab.count, sim.kind, sim.fs, cgx, cgz, sx, sz)
+    gx, gz = np.zeros(pb.n), np.zeros(pb.n)
+    for i in np.flatnonzero((sim.kind == FLUID) & (sim.fs == 0)):
+        nx = nz = 0.0
+        for j in rows[i]:
+            if sim.fs[j]:
+                nx += float(cgx[j])
+                nz += float(cgz[j])
+        gx[i], gz[i] = float(cgx[i]), float(cgz[i])
+        nn = math.sqrt(nx * nx + nz * nz)
+        if nn > 0.0:
+            nx, nz = nx / nn, nz / nn
+            dot = gx[i] * nx + gz[i] * nz
+            gx[i], gz[i] = gx[i] - dot * nx, gz[i] - dot * nz
+    near = (sim.kind == FLUID) & (sim.fs == 0) & (gx != cgx)
+    assert np.count_nonzero(near) > 50  # the projection acted there
+    np.testing.assert_array_equal(sx, gx)
+    np.testing.assert_array_equal(sz, gz)
+
+
 def test_table2_steps_5_and_6_neighbourhood():
     """Step 5: bed particles behind the piston leave; step 6: piston particles above
     the free surface leave; the rest stays."""

@@ -1,7 +1,8 @@
 """Walls, piston, free surface and damping zone (the wavemaker's physics).
 
 Compiled gather loops over one particle at a time (or pointwise updates), none
-scattering into a neighbour (but the serial :func:`bin_boundary`): Table 2 steps 5-6
+scattering into a neighbour (but the serial :func:`bin_boundary` and the serial first
+loop of :func:`shifting_gradient`): Table 2 steps 5-6
 (:func:`include_mask`), the sums and the criteria of eq. (19) (:func:`surface_sums`,
 :func:`free_surface_flags`), eq. (18) (:func:`wall_pressure`), the dynamic boundary's
 density floor, the damping zone of eqs. (20)-(21), shifting along the free surface, and
@@ -336,17 +337,28 @@ def state_health(x, z, u, w, rho, rho0, one, xmin, xmax, zmin, zmax, box_x, box_
 def shifting_gradient(nbr, count, kind, fs, cgx, cgz, gx_out, gz_out):
     """The concentration gradient that drives shifting near a free surface: 0 at it;
     next to it only its part along the surface, whose normal is the direction of the
-    summed grad C of the free-surface neighbours (Lind et al. 2012); else grad C_i."""
-    for i in prange(count.size):
+    summed grad C of the free-surface neighbours (Lind et al. 2012); else grad C_i.
+
+    The normal's sums are made from the free-surface particles' own rows, each of their
+    neighbours i taking their grad C: the table is symmetric (j is in i's row exactly
+    when i is in j's: r_ij^2 is the same number from either side) and its rows list
+    neighbours in ascending index, so a loop over the surface particles in ascending j
+    adds to each i's sum in the order a loop over i's own row would, the same bits,
+    while reading only the few surface rows instead of every row. That loop scatters
+    into the neighbours and stays serial in every flavour (a few hundred rows); the
+    projection after it is per particle."""
+    n = count.size
+    sum_x = np.zeros(n)
+    sum_z = np.zeros(n)
+    for j in range(n):
+        if fs[j]:
+            for k in range(count[j]):
+                i = nbr[j, k]
+                sum_x[i] += cgx[j]
+                sum_z[i] += cgz[j]
+    for i in prange(n):
         if kind[i] != FLUID or fs[i]:
             gx_out[i] = 0.0
             gz_out[i] = 0.0
             continue
-        nx = 0.0
-        nz = 0.0
-        for k in range(count[i]):
-            j = nbr[i, k]
-            if fs[j]:
-                nx += cgx[j]
-                nz += cgz[j]
-        gx_out[i], gz_out[i] = eq.tangential_part(cgx[i], cgz[i], nx, nz)
+        gx_out[i], gz_out[i] = eq.tangential_part(cgx[i], cgz[i], sum_x[i], sum_z[i])
