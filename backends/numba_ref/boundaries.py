@@ -343,8 +343,10 @@ def shifting_gradient(nbr, count, kind, fs, cgx, cgz, gx_out, gz_out):
     neighbours i taking their grad C: the table is symmetric (j is in i's row exactly
     when i is in j's: r_ij^2 is the same number from either side) and its rows list
     neighbours in ascending index, so a loop over the surface particles in ascending j
-    adds to each i's sum in the order a loop over i's own row would, the same bits,
-    while reading only the few surface rows instead of every row. That loop scatters
+    adds to each i's sum in the order a loop over i's own row would (the same bits as
+    such a loop in the exact flavour; the fast-math flags let the compiler reorder a
+    row loop's sums, not this one's), while reading only the few surface rows instead
+    of every row. That loop scatters
     into the neighbours and stays serial in every flavour (a few hundred rows); the
     projection after it is per particle."""
     n = count.size
