@@ -91,7 +91,7 @@ _COMMON = (
     Param("threads", 0, "1", "threads of a multi-threaded backend (numba_parallel); 0 takes "
           "NUMBA_NUM_THREADS (all cores); single-threaded backends ignore it",
           kind="int", lo=0, hi=4096),
-    Param("sort_every", 10, "1", "numba_parallel re-sorts the particles by cell every this "
+    Param("sort_every", 100, "1", "numba_parallel re-sorts the particles by cell every this "
           "many steps for memory locality (0: never); results do not depend on it beyond "
           "round-off", kind="int", lo=0, hi=10**9),
     Param("neighbour_skin", 0.15, "1", "Verlet skin of the CPU backends' neighbour list, "
@@ -128,7 +128,7 @@ _COMMON = (
 #: Parameters added after run hashes were in use. At these values a parameter is left out
 #: of RunSpec.to_dict (hence of spec_json and of content_hash), so every spec written
 #: before they existed keeps its hash and its cached runs; RunSpec.from_json fills them in.
-EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 10,
+EXECUTION_DEFAULTS = {"max_steps": 0, "precision": "float64", "threads": 0, "sort_every": 100,
                       "max_memory_gib": 0.0, "neighbour_skin": 0.15, "wall_guard": "none",
                       "continuity_form": "scheme", "shift_density": False,
                       "specialise": "auto", "fs_blend": 0.0, "damping_form": "velocity",

@@ -132,7 +132,7 @@ class NumbaParallelBackend(NumbaBackend):
         numba.set_num_threads(threads)
         try:
             sim = SortedSimulation(problem, problem.progress,
-                                   sort_every=int(sp.get("sort_every", 10)), dtype=dtype)
+                                   sort_every=int(sp.get("sort_every", 100)), dtype=dtype)
             ds = sim.run()
         finally:
             numba.set_num_threads(before)

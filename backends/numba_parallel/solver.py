@@ -45,7 +45,7 @@ class SortedSimulation(Simulation):
     #: the sort count, carried by a checkpoint
     counters = Simulation.counters + ("sorts",)
 
-    def __init__(self, problem, progress=None, sort_every: int = 10, dtype=np.float64):
+    def __init__(self, problem, progress=None, sort_every: int = 100, dtype=np.float64):
         super().__init__(problem, progress, kernels=parallel_kernels(uses_fastmath(problem)),
                          dtype=dtype)
         self.sort_every = int(sort_every)
