@@ -16,6 +16,7 @@ import xarray as xr
 
 from backends.numba_ref import NumbaBackend
 from harness.registry import Capabilities
+from harness.schemes import EXECUTION_DEFAULTS
 
 
 def choose_wait_policy(load: float, cpus: int, threads: int) -> str:
@@ -131,8 +132,8 @@ class NumbaParallelBackend(NumbaBackend):
         before = numba.get_num_threads()
         numba.set_num_threads(threads)
         try:
-            sim = SortedSimulation(problem, problem.progress,
-                                   sort_every=int(sp.get("sort_every", 100)), dtype=dtype)
+            every = int(sp.get("sort_every", EXECUTION_DEFAULTS["sort_every"]))
+            sim = SortedSimulation(problem, problem.progress, sort_every=every, dtype=dtype)
             ds = sim.run()
         finally:
             numba.set_num_threads(before)

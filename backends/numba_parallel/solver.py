@@ -32,6 +32,7 @@ import numpy as np
 from backends.numba_ref.compile import parallel_kernels
 from backends.numba_ref.neighbours import bin_particles, make_grid
 from backends.numba_ref.solver import Simulation, uses_fastmath
+from harness.schemes import EXECUTION_DEFAULTS
 
 #: per-particle arrays that are not permuted with the particles (none today: the
 #: neighbour table and its kernel values live in ``Simulation.table``, which follows a
@@ -45,7 +46,8 @@ class SortedSimulation(Simulation):
     #: the sort count, carried by a checkpoint
     counters = Simulation.counters + ("sorts",)
 
-    def __init__(self, problem, progress=None, sort_every: int = 100, dtype=np.float64):
+    def __init__(self, problem, progress=None, sort_every: int = EXECUTION_DEFAULTS["sort_every"],
+                 dtype=np.float64):
         super().__init__(problem, progress, kernels=parallel_kernels(uses_fastmath(problem)),
                          dtype=dtype)
         self.sort_every = int(sort_every)

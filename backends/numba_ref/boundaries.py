@@ -346,9 +346,8 @@ def shifting_gradient(nbr, count, kind, fs, cgx, cgz, gx_out, gz_out):
     adds to each i's sum in the order a loop over i's own row would (the same bits as
     such a loop in the exact flavour; the fast-math flags let the compiler reorder a
     row loop's sums, not this one's), while reading only the few surface rows instead
-    of every row. That loop scatters
-    into the neighbours and stays serial in every flavour (a few hundred rows); the
-    projection after it is per particle."""
+    of every row. That loop scatters into the neighbours and stays serial in every
+    flavour (a few hundred rows); the projection after it is per particle."""
     n = count.size
     sum_x = np.zeros(n)
     sum_z = np.zeros(n)
