@@ -26,8 +26,12 @@ steps (``max_steps``, the ordinary variable time step) and measures
   (time-step control, checks, snapshots, Python overhead). A backend that reports
   no phases (an external engine) gets NaN;
 * ``peak_memory`` -- the peak of the memory allocated through Python and numpy
-  during the run (``tracemalloc``, started just before ``run``: the particle
-  state, neighbour table, scratch arrays and the returned Dataset). It leaves out
+  during a run (``tracemalloc``, started just before ``run``: the particle
+  state, neighbour table, scratch arrays and the returned Dataset), taken from one
+  more run of each point of :data:`MEMORY_STEPS` steps after its timed ones: the
+  timed runs are not traced, because tracing every numpy allocation slowed the
+  harness's own loops by 15-20 % (a flume step at dp 0.04; an external engine's
+  solver, in its own process, not at all). It leaves out
   temporaries allocated inside compiled code (numba's own allocator, e.g. the
   counting sort's 3 N integers), device memory and a child process's memory (an
   external engine's). ``max_rss`` is the process's resident-set high-water mark
@@ -95,6 +99,9 @@ DEFAULT_OUT = Path("reports") / "perf"
 T_END_STEPS = 50
 #: the attribute that marks an external engine's result and holds its own solver time
 ENGINE_SOLVER_TIME = "engine_simulation_runtime"
+#: steps of the traced run that measures a point's peak memory (the arrays, the neighbour
+#: table and the Dataset are all allocated by the end of the first step)
+MEMORY_STEPS = 2
 #: statuses of points that were not timed on purpose (not failures)
 NOT_TIMED = ("skipped", "refused")
 
@@ -154,7 +161,9 @@ RECORDED_TEXT = {
 }
 
 
-def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
+def _time_one(backend: str, spec: RunSpec, traced: bool = False) -> dict[str, float]:
+    """One run of ``spec``; with ``traced``, under ``tracemalloc`` for its peak memory
+    (``peak_memory``, else NaN): tracing slows the run, so a timed run is not traced."""
     be = get_backend(backend)
     ok, why = be.available()
     if not ok:
@@ -162,14 +171,18 @@ def _time_one(backend: str, spec: RunSpec) -> dict[str, float]:
     be.check(spec)
     problem = get_case(spec.case).build(spec)
     load = os.getloadavg()[0]
-    tracemalloc.start()
+    peak = math.nan
+    if traced:
+        tracemalloc.start()
     try:
         c0, t0 = time.process_time(), time.perf_counter()
         ds = be.run(problem)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        _, peak = tracemalloc.get_traced_memory()
+        if traced:
+            _, peak = tracemalloc.get_traced_memory()
     finally:
-        tracemalloc.stop()
+        if traced:
+            tracemalloc.stop()
     a = ds.attrs
     steps = int(a.get("steps", 0))
     n = float(a.get("n_particles", problem.n))  # an external engine's own particles
@@ -253,6 +266,9 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
 
     specs = {(s, v, t): _spec(case, s, key, v, int(steps), with_threads(t), seed)
              for s in schemes for v in values for t in counts}
+    memory_specs = {(s, v, t): _spec(case, s, key, v, min(MEMORY_STEPS, int(steps)),
+                                     with_threads(t), seed)
+                    for s in schemes for v in values for t in counts}
     # refuse before any work: a backend x scheme its check refuses is left out, listed
     refused: dict[tuple[str, str], str] = {}
     first_error = None
@@ -324,6 +340,8 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
                         if top is None or r["wall_time"] < top["wall_time"]:
                             best[idx] = top = r
                         if rnd == int(repeat) - 1:  # the point is final: store and report it
+                            top["peak_memory"] = _time_one(
+                                b, memory_specs[(s, v, t)], traced=True)["peak_memory"]
                             for k in num:
                                 num[k][idx] = top[k]
                             status[idx] = top["status"]
@@ -372,7 +390,8 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "time_forces": ("s", "per step: equation of state, wall pressure, interactions"),
         "time_integration": ("s", "per step: predictor, corrector, shifting, boundaries"),
         "time_other": ("s", "per step: the rest (time step, checks, snapshots, Python)"),
-        "peak_memory": ("bytes", "tracemalloc peak of Python/numpy allocations during the run"),
+        "peak_memory": ("bytes", f"tracemalloc peak of Python/numpy allocations during a "
+                                 f"{MEMORY_STEPS}-step run of the point (not a timed run)"),
         "max_rss": ("bytes", "process resident-set high-water mark after the run"),
         "n_particles": ("1", "particles (an external engine's own)"),
         "harness_n_particles": ("1", "particles of the harness's problem"),
@@ -415,9 +434,10 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "steps_requested": int(steps), "repeat": int(repeat), "cpu_count": os.cpu_count() or 0,
         "t_end_rule": f"t_end = {T_END_STEPS} x steps x CFL h / c0 (or dt_fixed); every "
                       "backend is given max_steps = steps",
-        "memory_method": "tracemalloc peak during the backend's run (Python/numpy "
-                         "allocations; not numba-internal temporaries, not a child "
-                         "process); max_rss: getrusage ru_maxrss",
+        "memory_method": f"tracemalloc peak during one more, untimed run of each point "
+                         f"of {MEMORY_STEPS} steps (Python/numpy allocations; not "
+                         "numba-internal temporaries, not a child process); the timed runs "
+                         "are not traced; max_rss: getrusage ru_maxrss",
         "timing_note": "wall times on a possibly shared machine; see load_1min and cpu_time; "
                        "an external engine's throughput is from its own log "
                        "(timing_source)",

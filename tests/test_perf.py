@@ -127,3 +127,30 @@ def test_a_refused_backend_is_left_out_and_the_others_timed(tmp_path, float64_on
     (note,) = res.notes
     assert note.startswith("float64_only does not run standard:") and "float32" in note
     assert "left out: float64_only does not run standard" in res.table
+
+
+def test_timed_runs_are_not_traced_and_the_memory_run_is(tmp_path, monkeypatch):
+    """tracemalloc slows every numpy allocation (15-20 % of a flume step measured), so the
+    timed runs go untraced and each point's peak memory comes from one more, traced run of
+    MEMORY_STEPS steps after its timed ones."""
+    import tracemalloc
+
+    import harness.perf as perf_module
+    from backends.numba_ref import NumbaBackend
+
+    seen = []
+    real_run = NumbaBackend.run
+
+    def spy(self, problem):
+        seen.append((int(problem.spec.scheme_params["max_steps"]), tracemalloc.is_tracing()))
+        return real_run(self, problem)
+
+    monkeypatch.setattr(NumbaBackend, "run", spy)
+    res = perf("taylor_green", "numba", "8,12", steps=3, repeat=2, params=GENERIC_LOOPS,
+               out=tmp_path, plots=False)
+    timed = [tr for st, tr in seen if st == 3]
+    traced = [st for st, tr in seen if tr]
+    assert len(timed) == 4 and not any(timed)  # 2 sizes x 2 rounds, none traced
+    assert traced == [perf_module.MEMORY_STEPS] * 2  # one traced run per point
+    assert (res.dataset["peak_memory"].values > 0).all()
+    assert "not traced" in res.dataset.attrs["memory_method"]
