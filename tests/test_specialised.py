@@ -137,3 +137,45 @@ def test_a_run_with_the_specialised_loops_is_the_generic_run_to_the_last_bit():
         assert tree.attrs["specialised_loops"] == (mode == "on")
     for v in ("x", "z", "u", "w", "rho", "p"):
         np.testing.assert_array_equal(runs["off"][v].values, runs["on"][v].values)
+
+
+@pytest.mark.parametrize("loop,unit", [("interact", 1), ("interact_lanes", forces.LANE_BLOCK)])
+def test_a_range_of_the_interaction_is_the_whole_loop_there_and_nothing_elsewhere(loop, unit):
+    """``interact_range`` (``interact_lanes_range``, over blocks of LANE_BLOCK particles):
+    the particles of the range get the whole loop's numbers to the last bit, every other
+    particle is left as it was; the parallel flavour's specialised loops are made of
+    such ranges, each run serially (``compile.ranges``)."""
+    k = flavours.reference_kernels()
+    sim = _flume("case4", k)
+    args = _interact_args(sim)
+    n = sim.pb.n
+    mu_all = getattr(k, loop)(*args)
+    whole = [a.copy() for a in args[-4:]]
+    lo, hi = 1, 3 if unit > 1 else n // 3
+    first, last = lo * unit, min(n, hi * unit)
+    assert 0 < first < last < n
+    outs = [np.full_like(a, -7.0) for a in whole]
+    mu = getattr(k, loop + "_range")(*args[:-4], *outs, lo, hi)
+    for got, ref in zip(outs, whole):
+        np.testing.assert_array_equal(got[first:last], ref[first:last])
+        assert (got[:first] == -7.0).all() and (got[last:] == -7.0).all()
+    assert mu == whole[-1][first:last].max() and mu <= mu_all
+    # the whole range is the whole loop
+    outs = [np.zeros_like(a) for a in whole]
+    full = n if unit == 1 else -(-n // unit)
+    assert getattr(k, loop + "_range")(*args[:-4], *outs, 0, full) == mu_all
+    for got, ref in zip(outs, whole):
+        np.testing.assert_array_equal(got, ref)
+
+
+def test_the_parallel_specialised_interaction_runs_serial_ranges():
+    par = flavours.parallel_kernels()
+    flags = (True, True, 0, True, 0, 2, 0, False)
+    drv = par.specialised("interact", flags)
+    assert drv.targetoptions["parallel"]
+    # the driver calls the range loop, specialised with the same flags, not in parallel
+    (serial,) = [c.cell_contents for c in drv.py_func.__closure__]
+    assert "interact_range" in serial.py_func.__qualname__
+    assert not serial.targetoptions.get("parallel")
+    with pytest.raises(ValueError, match="no specialiser"):
+        flavours.ranges("predictor", "interact_range")(lambda serial: None)

@@ -155,6 +155,33 @@ def specialiser(name: str):
     return register
 
 
+#: hot function name -> (its hot function over particle ranges, the factory of the parallel
+#: flavour's specialised loop over those ranges) (:func:`ranges`)
+_RANGES: dict[str, tuple[str, Callable]] = {}
+
+
+def ranges(name: str, range_name: str):
+    """Register ``factory(serial)`` as the parallel flavour's :meth:`Kernels.specialised`
+    loop of hot function ``name``: a ``prange`` over particle ranges, each run by
+    ``serial``, hot function ``range_name`` (``name``'s loop over the particles lo <= i <
+    hi, its last two arguments) specialised with the same switches and compiled *without*
+    ``parallel``.
+
+    Why: numba outlines a ``prange`` body into a function of its own and hands it every
+    value defined outside the loop as an argument, so the switches that a specialised
+    wrapper fixes are constants in the serial loop but run-time values inside the parallel
+    one, where every branch stays. Measured on the corrected flume at dp 0.02, one thread:
+    specialising made the serial interaction 1.60x faster, the ``prange`` one 1.20x
+    (``docs/performance.md``). Inside ``serial`` the switches are constants again."""
+    def register(factory: Callable) -> Callable:
+        for n in (name, range_name):
+            if n not in _SPECIALISERS:
+                raise ValueError(f"{n!r} has no specialiser")
+        _RANGES[name] = (range_name, factory)
+        return factory
+    return register
+
+
 @functools.lru_cache(maxsize=None)
 def _inline_body(name: str):
     return njit(inline="always")(_SOURCES[name])
@@ -183,6 +210,18 @@ class Kernels:
         the ones ``flags`` fixes ignored, and giving the same numbers. Compiled once per
         flavour and flags, and cached on disk like every hot function."""
         key = (name, tuple(flags))
+        if key not in self._specialised and name in _RANGES and self._options.get("parallel"):
+            range_name, factory = _RANGES[name]
+            serial = Kernels(f"{self.flavour}_ranges", {}, options={
+                k: v for k, v in self._options.items() if k != "parallel"}).specialised(
+                    range_name, flags)
+            drv = factory(serial)
+            tag = "_".join(str(int(f)) for f in flags)
+            drv.__qualname__ = f"{_SOURCES[name].__qualname__}__{self.flavour}__{tag}"
+            drv.__module__ = _SOURCES[name].__module__
+            drv.__doc__ = _SOURCES[name].__doc__
+            fast = {k: v for k, v in self._options.items() if k != "parallel"}
+            self._specialised[key] = cached(parallel=True, **fast)(drv)
         if key not in self._specialised:
             fn = _SPECIALISERS[name](_inline_body(name), tuple(flags))
             tag = "_".join(str(int(f)) for f in flags)

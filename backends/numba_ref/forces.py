@@ -17,7 +17,7 @@ from numba import njit, prange
 from backends.sph import cpu as eq
 from backends.sph import equations, ids
 
-from .compile import hot, specialiser
+from .compile import hot, ranges, specialiser
 from .neighbours import minimum_image
 
 #: the scalars of the interaction pass: ``prm`` of :mod:`backends.sph.pairs`
@@ -60,38 +60,18 @@ def _pair(i, k, stored, pairs, table, x, z, r2max, c_f):
     return j, dx, dz, eq.kernel_f_with(kernel, np.sqrt(dx ** 2 + dz ** 2), h, c_f), True
 
 
-@hot
-def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
-             blend, bmat, prm, lap, ax, az, drho, mu_i):
-    """Fill ax, az, drho and mu_i = max_j |mu_ij|; return max_i mu_i (for the time step).
-
-    With ``stored`` the pairs come from ``table`` = (nbr, dx, dz, count, F_ij), the
-    neighbour table of this evaluation; without it (the standard scheme, whose only
-    pass over the pairs this is, so no table is made) each pair's r_ij and F_ij are
-    computed here from ``pairs`` = (candidates, their counts, radius, lx, lz, periodic
-    x, periodic z, kernel, h) of the Verlet list (:meth:`.neighbours.VerletList.pairs`).
-    Computing a pair costs less than storing it and streaming it back once; where a
-    table is made anyway (the corrected scheme) reading it is cheaper than computing
-    again (``docs/neighbours.md``). Both give the same numbers. ``fields`` = (mass,
-    volume = mass / rho, rho, u, w, p), ``prm`` a :class:`ForceParams`, ``lap`` = (g,
-    du/dx, du/dz, dw/dx, dw/dz) for the consistent Laplacian. With ``corrected``,
-    particle i takes the corrected operators where corr[i] = 1 (B_i formed, not at the
-    free surface). ``blend`` = (on, weight): with ``on`` (``fs_blend``), a particle on
-    the corrected operators with weight[i] < 1 goes over its pairs a second time with
-    the standard operators and takes weight[i] of the corrected sums and the rest of the
-    standard ones (:func:`backends.sph.pairs.blend_sums`); every other particle makes
-    the one pass it makes without the blend (accumulating both operators in that one
-    pass made the loop ~14 % slower for every particle, in an in-process comparison at
-    dp 0.04).
-    """
+@njit(inline="always")
+def _interact_rows(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
+                   blend, bmat, prm, lap, ax, az, drho, mu_i, lo, hi):
+    """The loop of :func:`interact` over the particles lo <= i < hi (the others untouched);
+    returns max mu_i over them."""
     mass, volume, rho, u, w, p = fields
     blending, weight = blend
     lap_g, dudx, dudz, dwdx, dwdz = lap
     r2max = pairs[2] * pairs[2]
     c_f = eq.kernel_factors(pairs[7], pairs[8])[1]
     entries = table[3] if stored else pairs[1]
-    n = x.size
-    for i in prange(n):
+    for i in prange(lo, hi):
         rho_i = rho[i]
         fluid_i = kind[i] == ids.FLUID
         moves_i = moves[i] != 0
@@ -125,7 +105,46 @@ def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected
         if both:
             acc = eq.blend_sums(acc, acc_s, weight[i])
         ax[i], az[i], drho[i], mu_i[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
-    return np.max(mu_i) if n > 0 else 0.0
+    return np.max(mu_i[lo:hi]) if hi > lo else 0.0
+
+
+
+@hot
+def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
+             blend, bmat, prm, lap, ax, az, drho, mu_i):
+    """Fill ax, az, drho and mu_i = max_j |mu_ij|; return max_i mu_i (for the time step).
+
+    With ``stored`` the pairs come from ``table`` = (nbr, dx, dz, count, F_ij), the
+    neighbour table of this evaluation; without it (the standard scheme, whose only
+    pass over the pairs this is, so no table is made) each pair's r_ij and F_ij are
+    computed here from ``pairs`` = (candidates, their counts, radius, lx, lz, periodic
+    x, periodic z, kernel, h) of the Verlet list (:meth:`.neighbours.VerletList.pairs`).
+    Computing a pair costs less than storing it and streaming it back once; where a
+    table is made anyway (the corrected scheme) reading it is cheaper than computing
+    again (``docs/neighbours.md``). Both give the same numbers. ``fields`` = (mass,
+    volume = mass / rho, rho, u, w, p), ``prm`` a :class:`ForceParams`, ``lap`` = (g,
+    du/dx, du/dz, dw/dx, dw/dz) for the consistent Laplacian. With ``corrected``,
+    particle i takes the corrected operators where corr[i] = 1 (B_i formed, not at the
+    free surface). ``blend`` = (on, weight): with ``on`` (``fs_blend``), a particle on
+    the corrected operators with weight[i] < 1 goes over its pairs a second time with
+    the standard operators and takes weight[i] of the corrected sums and the rest of the
+    standard ones (:func:`backends.sph.pairs.blend_sums`); every other particle makes
+    the one pass it makes without the blend (accumulating both operators in that one
+    pass made the loop ~14 % slower for every particle, in an in-process comparison at
+    dp 0.04).
+    """
+    return _interact_rows(pairs, table, stored, x, z, fields, kind, moves, include,
+                          corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i, 0, x.size)
+
+
+@hot
+def interact_range(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                   corr, blend, bmat, prm, lap, ax, az, drho, mu_i, lo, hi):
+    """:func:`interact` for the particles lo <= i < hi only (the others untouched); returns
+    max mu_i over them. The parallel flavour's specialised interaction runs it serially
+    over one range per share of the threads (:func:`_interact_ranges`)."""
+    return _interact_rows(pairs, table, stored, x, z, fields, kind, moves, include,
+                          corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i, lo, hi)
 
 
 def interact_flags(stored: bool, corrected: bool, kernel: int, prm: ForceParams,
@@ -154,6 +173,48 @@ def _interact_fixed(body, flags):
                     kind, moves, include, c_c, corr, (bl_c, blend[1]), bmat, fixed, lap, ax,
                     az, drho, mu_i)
     return interact_fixed
+
+
+@specialiser("interact_range")
+def _interact_range_fixed(body, flags):
+    """:func:`interact_range` with :func:`interact_flags` fixed (as :func:`_interact_fixed`)."""
+    s_c, c_c, k_c, art_c, lam_c, dif_c, con_c, bl_c = flags
+
+    def interact_range_fixed(pairs, table, stored, x, z, fields, kind, moves, include,
+                             corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i, lo,
+                             hi):
+        cand, ccount, radius, lx, lz, px, pz, _, h = pairs
+        fixed = (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8],
+                 prm[9], art_c, lam_c, dif_c, prm[13], prm[14], prm[15], prm[16], prm[17],
+                 con_c)
+        return body((cand, ccount, radius, lx, lz, px, pz, k_c, h), table, s_c, x, z, fields,
+                    kind, moves, include, c_c, corr, (bl_c, blend[1]), bmat, fixed, lap, ax,
+                    az, drho, mu_i, lo, hi)
+    return interact_range_fixed
+
+
+#: particle ranges of the parallel specialised interaction (:func:`_interact_ranges`),
+#: shared out evenly over the threads by ``prange``: a constant, because a loop that asks
+#: numba for its thread count cannot be cached on disk; 64 keeps each thread's share
+#: contiguous, as ``prange``'s own split does, on up to 64 threads
+INTERACT_RANGES = 64
+
+
+@ranges("interact", "interact_range")
+def _interact_ranges(serial):
+    """The parallel flavour of the specialised :func:`interact`: :data:`INTERACT_RANGES`
+    particle ranges over the threads, each run by ``serial``, the specialised
+    :func:`interact_range` compiled without ``parallel`` (:func:`.compile.ranges` says
+    why). The same numbers: each particle's sums are its own."""
+    def interact_ranges(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                        corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
+        n = x.size
+        m = INTERACT_RANGES
+        for c in prange(m):
+            serial(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
+                   blend, bmat, prm, lap, ax, az, drho, mu_i, c * n // m, (c + 1) * n // m)
+        return np.max(mu_i) if n > 0 else 0.0
+    return interact_ranges
 
 
 #: particles per block of :func:`interact_lanes` (one scratch per block)
@@ -197,22 +258,12 @@ def _lanes_sum(buf, m, c, own, b_i, kernel, h, c_f, stored, prm, g_i, grad_i):
     return (s0, s1, s2, s3, mu)
 
 
-@hot
-def interact_lanes(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
-                   corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
-    """:func:`interact` with each row staged first, for the fast-math loops.
-
-    The same arguments and results. Each particle's row is done in two loops: the first
-    copies the pairs that count (within the support, kept by
-    :func:`backends.sph.pairs.interacts`) into a small scratch, contiguous by pair: the
-    neighbour's fields and dx, dz (and F_ij from the table); the second
-    (:func:`_lanes_sum`) calls the same pair function as :func:`interact` on the staged
-    values. The gather loop's indirect loads and per-pair branches keep the compiler
-    from using vector registers; the staged loop has neither, and with the fast-math
-    flags it runs four pairs at a time (AVX2). Sums come in another order, so the
-    results differ from :func:`interact`'s by round-off: the solver runs this loop with
-    the fast-math flavour only, where that order is not promised anyway.
-    """
+@njit(inline="always")
+def _lanes_rows(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
+                blend, bmat, prm, lap, ax, az, drho, mu_i, blo, bhi):
+    """The loop of :func:`interact_lanes` over its blocks blo <= b < bhi (particles
+    blo x LANE_BLOCK up to bhi x LANE_BLOCK, the others untouched); returns max mu_i over
+    them."""
     mass, volume, rho, u, w, p = fields
     blending, weight = blend
     lap_g, dudx, dudz, dwdx, dwdz = lap
@@ -222,8 +273,7 @@ def interact_lanes(pairs, table, stored, x, z, fields, kind, moves, include, cor
     c_f = eq.kernel_factors(kernel, h)[1]
     width = nbr.shape[1] if stored else cand.shape[1]
     n = x.size
-    blocks = (n + LANE_BLOCK - 1) // LANE_BLOCK
-    for b in prange(blocks):
+    for b in prange(blo, bhi):
         buf = np.empty((11, max(width, 1)))
         for i in range(b * LANE_BLOCK, min(n, (b + 1) * LANE_BLOCK)):
             # i's own values and, below, the pair's offset as interact and _pair make them,
@@ -273,7 +323,61 @@ def interact_lanes(pairs, table, stored, x, z, fields, kind, moves, include, cor
                                    g_i, grad_i)
                 acc = eq.blend_sums(acc, acc_s, weight[i])
             ax[i], az[i], drho[i], mu_i[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
-    return np.max(mu_i) if n > 0 else 0.0
+    lo, hi = blo * LANE_BLOCK, min(n, bhi * LANE_BLOCK)
+    return np.max(mu_i[lo:hi]) if hi > lo else 0.0
+
+
+
+
+@hot
+def interact_lanes(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                   corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
+    """:func:`interact` with each row staged first, for the fast-math loops.
+
+    The same arguments and results. Each particle's row is done in two loops: the first
+    copies the pairs that count (within the support, kept by
+    :func:`backends.sph.pairs.interacts`) into a small scratch, contiguous by pair: the
+    neighbour's fields and dx, dz (and F_ij from the table); the second
+    (:func:`_lanes_sum`) calls the same pair function as :func:`interact` on the staged
+    values. The gather loop's indirect loads and per-pair branches keep the compiler
+    from using vector registers; the staged loop has neither, and with the fast-math
+    flags it runs four pairs at a time (AVX2). Sums come in another order, so the
+    results differ from :func:`interact`'s by round-off: the solver runs this loop with
+    the fast-math flavour only, where that order is not promised anyway.
+    """
+    return _lanes_rows(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                       corr, blend, bmat, prm, lap, ax, az, drho, mu_i, 0,
+                       (x.size + LANE_BLOCK - 1) // LANE_BLOCK)
+
+
+@hot
+def interact_lanes_range(pairs, table, stored, x, z, fields, kind, moves, include,
+                         corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i, blo,
+                         bhi):
+    """:func:`interact_lanes` for its blocks blo <= b < bhi only (of LANE_BLOCK particles
+    each; the others untouched); returns max mu_i over them, for the parallel flavour's
+    ranges (:func:`_lanes_ranges`)."""
+    return _lanes_rows(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                       corr, blend, bmat, prm, lap, ax, az, drho, mu_i, blo, bhi)
 
 
 specialiser("interact_lanes")(_interact_fixed)
+specialiser("interact_lanes_range")(_interact_range_fixed)
+
+
+@ranges("interact_lanes", "interact_lanes_range")
+def _lanes_ranges(serial):
+    """The parallel flavour of the specialised :func:`interact_lanes`: its blocks in
+    :data:`INTERACT_RANGES` ranges over the threads, each run by ``serial``, the
+    specialised :func:`interact_lanes_range` compiled without ``parallel`` (as
+    :func:`_interact_ranges`)."""
+    def lanes_ranges(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                     corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
+        n = x.size
+        nb = (n + LANE_BLOCK - 1) // LANE_BLOCK
+        m = INTERACT_RANGES
+        for c in prange(m):
+            serial(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
+                   blend, bmat, prm, lap, ax, az, drho, mu_i, c * nb // m, (c + 1) * nb // m)
+        return np.max(mu_i) if n > 0 else 0.0
+    return lanes_ranges
