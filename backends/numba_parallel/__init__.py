@@ -3,7 +3,9 @@
 The same compiled Python source as the reference (``backends.numba_ref``), built a
 second time with ``parallel=True`` (:mod:`backends.numba_ref.compile`): every outer
 particle loop is a ``prange``, every loop body gathers from neighbours and writes
-only its own particle (no write races, no atomics). Particles are kept sorted by
+only its own particle (no write races, no atomics); the specialised interaction is a
+``prange`` over particle ranges, each the serially compiled specialised loop
+(:func:`backends.numba_ref.compile.ranges` says why). Particles are kept sorted by
 cell (:mod:`.solver`). float64 by default, float32 with ``--set precision=float32``;
 the thread count from ``--set threads=N`` (0: ``NUMBA_NUM_THREADS``, all cores).
 """

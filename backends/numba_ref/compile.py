@@ -16,6 +16,11 @@ reduced with ``np.max`` after the loop: exact in any order), and no write to
 ``out[j]`` for a neighbour j. The counting sort of :func:`neighbours.bin_particles`
 is inherently serial and is compiled once, serially, for both.
 
+A hot loop registered with :func:`ranges` (the interactions) has a second hot function
+over a range of particles, and the parallel flavour's specialised loop is a ``prange``
+over such ranges, each run by that function compiled serially: inside a ``prange`` body
+the switches of a specialised loop are not constants (see :func:`ranges`).
+
 Fast-math flavours (``fastmath`` scheme parameter, default ``on``): the same sources
 compiled once more with :data:`FAST_OPTIONS`, LLVM's fast-math flags but ``nnan`` and
 ``ninf`` (the compiler may reassociate sums, contract a multiply and an add into one
