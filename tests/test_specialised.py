@@ -174,7 +174,10 @@ def test_the_parallel_specialised_interaction_runs_serial_ranges():
     drv = par.specialised("interact", flags)
     assert drv.targetoptions["parallel"]
     # the driver calls the range loop, specialised with the same flags, not in parallel
-    (serial,) = [c.cell_contents for c in drv.py_func.__closure__]
+    from numba.core.dispatcher import Dispatcher
+
+    (serial,) = [c.cell_contents for c in drv.py_func.__closure__
+                 if isinstance(c.cell_contents, Dispatcher)]
     assert "interact_range" in serial.py_func.__qualname__
     assert not serial.targetoptions.get("parallel")
     with pytest.raises(ValueError, match="no specialiser"):

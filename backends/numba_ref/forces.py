@@ -142,7 +142,7 @@ def interact_range(pairs, table, stored, x, z, fields, kind, moves, include, cor
                    corr, blend, bmat, prm, lap, ax, az, drho, mu_i, lo, hi):
     """:func:`interact` for the particles lo <= i < hi only (the others untouched); returns
     max mu_i over them. The parallel flavour's specialised interaction runs it serially
-    over one range per share of the threads (:func:`_interact_ranges`)."""
+    over one range per share of the threads (:func:`_ranges_of`)."""
     return _interact_rows(pairs, table, stored, x, z, fields, kind, moves, include,
                           corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i, lo, hi)
 
@@ -156,6 +156,17 @@ def interact_flags(stored: bool, corrected: bool, kernel: int, prm: ForceParams,
             int(prm.laminar), int(prm.diffusion), int(prm.continuity), bool(blending))
 
 
+@njit(inline="always")
+def _switched(pairs, blend, prm, k_c, art_c, lam_c, dif_c, con_c, bl_c):
+    """``pairs``, ``blend`` and ``prm`` with the switches of :func:`interact_flags` put in
+    (the kernel in ``pairs``, the switch of ``blend``, four fields of ``prm``)."""
+    cand, ccount, radius, lx, lz, px, pz, _, h = pairs
+    fixed = (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8],
+             prm[9], art_c, lam_c, dif_c, prm[13], prm[14], prm[15], prm[16], prm[17],
+             con_c)
+    return (cand, ccount, radius, lx, lz, px, pz, k_c, h), (bl_c, blend[1]), fixed
+
+
 @specialiser("interact")
 def _interact_fixed(body, flags):
     """:func:`interact` with :func:`interact_flags` fixed (the arguments they replace are
@@ -165,13 +176,9 @@ def _interact_fixed(body, flags):
 
     def interact_fixed(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
                        corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
-        cand, ccount, radius, lx, lz, px, pz, _, h = pairs
-        fixed = (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8],
-                 prm[9], art_c, lam_c, dif_c, prm[13], prm[14], prm[15], prm[16], prm[17],
-                 con_c)
-        return body((cand, ccount, radius, lx, lz, px, pz, k_c, h), table, s_c, x, z, fields,
-                    kind, moves, include, c_c, corr, (bl_c, blend[1]), bmat, fixed, lap, ax,
-                    az, drho, mu_i)
+        pf, bf, prmf = _switched(pairs, blend, prm, k_c, art_c, lam_c, dif_c, con_c, bl_c)
+        return body(pf, table, s_c, x, z, fields, kind, moves, include, c_c, corr, bf, bmat,
+                    prmf, lap, ax, az, drho, mu_i)
     return interact_fixed
 
 
@@ -183,38 +190,42 @@ def _interact_range_fixed(body, flags):
     def interact_range_fixed(pairs, table, stored, x, z, fields, kind, moves, include,
                              corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i, lo,
                              hi):
-        cand, ccount, radius, lx, lz, px, pz, _, h = pairs
-        fixed = (prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8],
-                 prm[9], art_c, lam_c, dif_c, prm[13], prm[14], prm[15], prm[16], prm[17],
-                 con_c)
-        return body((cand, ccount, radius, lx, lz, px, pz, k_c, h), table, s_c, x, z, fields,
-                    kind, moves, include, c_c, corr, (bl_c, blend[1]), bmat, fixed, lap, ax,
-                    az, drho, mu_i, lo, hi)
+        pf, bf, prmf = _switched(pairs, blend, prm, k_c, art_c, lam_c, dif_c, con_c, bl_c)
+        return body(pf, table, s_c, x, z, fields, kind, moves, include, c_c, corr, bf, bmat,
+                    prmf, lap, ax, az, drho, mu_i, lo, hi)
     return interact_range_fixed
 
 
-#: particle ranges of the parallel specialised interaction (:func:`_interact_ranges`),
+#: particle ranges of the parallel specialised interactions (:func:`_ranges_of`),
 #: shared out evenly over the threads by ``prange``: a constant, because a loop that asks
 #: numba for its thread count cannot be cached on disk; 64 keeps each thread's share
 #: contiguous, as ``prange``'s own split does, on up to 64 threads
 INTERACT_RANGES = 64
 
 
-@ranges("interact", "interact_range")
-def _interact_ranges(serial):
-    """The parallel flavour of the specialised :func:`interact`: :data:`INTERACT_RANGES`
-    particle ranges over the threads, each run by ``serial``, the specialised
-    :func:`interact_range` compiled without ``parallel`` (:func:`.compile.ranges` says
-    why). The same numbers: each particle's sums are its own."""
-    def interact_ranges(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
-                        corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
-        n = x.size
-        m = INTERACT_RANGES
-        for c in prange(m):
-            serial(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
-                   blend, bmat, prm, lap, ax, az, drho, mu_i, c * n // m, (c + 1) * n // m)
-        return np.max(mu_i) if n > 0 else 0.0
-    return interact_ranges
+def _ranges_of(unit: int):
+    """The factory (:func:`.compile.ranges`) of a parallel specialised interaction over
+    ranges of ``unit`` particles each (1: :func:`interact_range`; LANE_BLOCK: the blocks of
+    :func:`interact_lanes_range`): :data:`INTERACT_RANGES` ranges shared out over the
+    threads by ``prange``, each run by ``serial``, the specialised range loop compiled
+    without ``parallel`` (:func:`.compile.ranges` says why). The same numbers as one
+    loop over every particle: each particle's sums are its own."""
+    def factory(serial):
+        def interact_ranges(pairs, table, stored, x, z, fields, kind, moves, include,
+                            corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
+            n = x.size
+            units = (n + unit - 1) // unit
+            m = INTERACT_RANGES
+            for c in prange(m):
+                serial(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
+                       corr, blend, bmat, prm, lap, ax, az, drho, mu_i, c * units // m,
+                       (c + 1) * units // m)
+            return np.max(mu_i) if n > 0 else 0.0
+        return interact_ranges
+    return factory
+
+
+ranges("interact", "interact_range")(_ranges_of(1))
 
 
 #: particles per block of :func:`interact_lanes` (one scratch per block)
@@ -356,7 +367,7 @@ def interact_lanes_range(pairs, table, stored, x, z, fields, kind, moves, includ
                          bhi):
     """:func:`interact_lanes` for its blocks blo <= b < bhi only (of LANE_BLOCK particles
     each; the others untouched); returns max mu_i over them, for the parallel flavour's
-    ranges (:func:`_lanes_ranges`)."""
+    ranges (:func:`_ranges_of`)."""
     return _lanes_rows(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
                        corr, blend, bmat, prm, lap, ax, az, drho, mu_i, blo, bhi)
 
@@ -365,19 +376,4 @@ specialiser("interact_lanes")(_interact_fixed)
 specialiser("interact_lanes_range")(_interact_range_fixed)
 
 
-@ranges("interact_lanes", "interact_lanes_range")
-def _lanes_ranges(serial):
-    """The parallel flavour of the specialised :func:`interact_lanes`: its blocks in
-    :data:`INTERACT_RANGES` ranges over the threads, each run by ``serial``, the
-    specialised :func:`interact_lanes_range` compiled without ``parallel`` (as
-    :func:`_interact_ranges`)."""
-    def lanes_ranges(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
-                     corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
-        n = x.size
-        nb = (n + LANE_BLOCK - 1) // LANE_BLOCK
-        m = INTERACT_RANGES
-        for c in prange(m):
-            serial(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
-                   blend, bmat, prm, lap, ax, az, drho, mu_i, c * nb // m, (c + 1) * nb // m)
-        return np.max(mu_i) if n > 0 else 0.0
-    return lanes_ranges
+ranges("interact_lanes", "interact_lanes_range")(_ranges_of(LANE_BLOCK))
