@@ -108,7 +108,6 @@ def _interact_rows(pairs, table, stored, x, z, fields, kind, moves, include, cor
     return np.max(mu_i[lo:hi]) if hi > lo else 0.0
 
 
-
 @hot
 def interact(pairs, table, stored, x, z, fields, kind, moves, include, corrected, corr,
              blend, bmat, prm, lap, ax, az, drho, mu_i):
@@ -336,8 +335,6 @@ def _lanes_rows(pairs, table, stored, x, z, fields, kind, moves, include, correc
             ax[i], az[i], drho[i], mu_i[i] = eq.interaction_result(acc, rho_i, moves_i, prm)
     lo, hi = blo * LANE_BLOCK, min(n, bhi * LANE_BLOCK)
     return np.max(mu_i[lo:hi]) if hi > lo else 0.0
-
-
 
 
 @hot
