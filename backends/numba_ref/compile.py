@@ -215,27 +215,21 @@ class Kernels:
         the ones ``flags`` fixes ignored, and giving the same numbers. Compiled once per
         flavour and flags, and cached on disk like every hot function."""
         key = (name, tuple(flags))
-        if key not in self._specialised and name in _RANGES and self._options.get("parallel"):
-            range_name, factory = _RANGES[name]
-            serial = Kernels(f"{self.flavour}_ranges", {}, options={
-                k: v for k, v in self._options.items() if k != "parallel"}).specialised(
-                    range_name, flags)
-            drv = factory(serial)
-            tag = "_".join(str(int(f)) for f in flags)
-            drv.__qualname__ = f"{_SOURCES[name].__qualname__}__{self.flavour}__{tag}"
-            drv.__module__ = _SOURCES[name].__module__
-            drv.__doc__ = _SOURCES[name].__doc__
-            fast = {k: v for k, v in self._options.items() if k != "parallel"}
-            self._specialised[key] = cached(parallel=True, **fast)(drv)
         if key not in self._specialised:
-            fn = _SPECIALISERS[name](_inline_body(name), tuple(flags))
+            # the flavour's options (fast-math), parallel only for a loop that is so
+            opts = {k: v for k, v in self._options.items() if k != "parallel"}
+            parallel = self._options.get("parallel", False) and name not in _SERIAL
+            if parallel and name in _RANGES:  # a prange over ranges, each run serially
+                range_name, factory = _RANGES[name]
+                fn = factory(Kernels(f"{self.flavour}_ranges", {}, options=opts).specialised(
+                    range_name, flags))
+            else:
+                fn = _SPECIALISERS[name](_inline_body(name), tuple(flags))
             tag = "_".join(str(int(f)) for f in flags)
             fn.__qualname__ = f"{_SOURCES[name].__qualname__}__{self.flavour}__{tag}"
             fn.__module__ = _SOURCES[name].__module__
             fn.__doc__ = _SOURCES[name].__doc__
-            # the flavour's options (fast-math), parallel only for a loop that is so
-            opts = {k: v for k, v in self._options.items() if k != "parallel"}
-            if self._options.get("parallel", False) and name not in _SERIAL:
+            if parallel:
                 opts["parallel"] = True
             self._specialised[key] = cached(**opts)(fn)
         return self._specialised[key]

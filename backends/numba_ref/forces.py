@@ -212,14 +212,14 @@ def _ranges_of(unit: int):
     def factory(serial):
         def interact_ranges(pairs, table, stored, x, z, fields, kind, moves, include,
                             corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
-            n = x.size
-            units = (n + unit - 1) // unit
+            units = (x.size + unit - 1) // unit
             m = INTERACT_RANGES
+            best = np.empty(m)  # each range's max mu_i (0 for an empty one)
             for c in prange(m):
-                serial(pairs, table, stored, x, z, fields, kind, moves, include, corrected,
-                       corr, blend, bmat, prm, lap, ax, az, drho, mu_i, c * units // m,
-                       (c + 1) * units // m)
-            return np.max(mu_i) if n > 0 else 0.0
+                best[c] = serial(pairs, table, stored, x, z, fields, kind, moves, include,
+                                 corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i,
+                                 c * units // m, (c + 1) * units // m)
+            return np.max(best)
         return interact_ranges
     return factory
 
