@@ -32,7 +32,8 @@ def test_both_flavours_come_from_the_same_python_source():
     names = {n for n in vars(ref) if n != "flavour" and not n.startswith("_")}
     assert names == {n for n in vars(par) if n != "flavour" and not n.startswith("_")}
     assert {"build_table", "interact", "renormalisation", "predictor"} <= names
-    assert {"predictor", "corrector", "max_acceleration"} <= flavours._SERIAL
+    assert {"bin_boundary", "renumber_candidates", "wrap"} <= flavours._SERIAL
+    assert not {"predictor", "corrector", "max_acceleration", "state_health"} & flavours._SERIAL
     assert not {"build_table", "interact", "renormalisation"} & flavours._SERIAL
     for n in names:
         a, b = getattr(ref, n), getattr(par, n)
@@ -85,6 +86,12 @@ def test_sorting_permutes_every_field_and_outputs_in_problem_order(scheme):
     # piston offsets follow the piston particles' new order
     np.testing.assert_allclose(sim.x[sim.piston_mask] - sim.piston_x0, sim.piston.position(0.0),
                                atol=1e-12)
+    # and the piston's indices with them: the prescribed state lands on the piston only
+    x = sim.x.copy()
+    sim.boundary_state(x, sim.u.copy(), sim.rho.copy(), 0.4)
+    np.testing.assert_allclose(x[sim.piston_mask] - sim.piston_x0, sim.piston.position(0.4),
+                               atol=1e-12)
+    np.testing.assert_array_equal(x[~sim.piston_mask], sim.x[~sim.piston_mask])
     # cell order: the cell index never decreases along the new numbering
     from backends.numba_ref.neighbours import bin_particles, make_grid
 

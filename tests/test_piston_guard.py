@@ -239,6 +239,52 @@ def test_the_sorted_parallel_backend_guards_and_checks_like_the_reference():
     assert ds.attrs["reason"].startswith(f"fluid particle {i} is inside the piston")
 
 
+def _lists_hold(sim, c, x, z):
+    """Whether the boundary's cell lists ``c`` hold exactly the boundary particles of
+    positions (x, z), each in its own cell, and near[] marks the cells next to them."""
+    ncx, ncz, cell = c["ncx"], c["ncz"], c["cell"]
+    bound = np.flatnonzero(sim.kind != FLUID)
+    ix = np.clip(np.floor((x[bound] - c["x0"]) / cell).astype(int), 0, ncx - 1)
+    iz = np.clip(np.floor((z[bound] - c["z0"]) / cell).astype(int), 0, ncz - 1)
+    want = {int(i): int(k) for i, k in zip(bound, iz * ncx + ix)}
+    got = {}
+    for cc in np.flatnonzero(c["head"] >= 0):
+        j = int(c["head"][cc])
+        while j >= 0:
+            got[j] = int(cc)
+            j = int(sim.wall_next[j])
+    near = np.zeros((ncz + 2, ncx + 2), bool)
+    for oz in range(3):
+        for ox in range(3):
+            near[iz + oz, ix + ox] = True
+    return got == want and np.array_equal(c["near"] == 1, near[1:-1, 1:-1].ravel())
+
+
+def test_the_boundary_lists_follow_the_piston_and_a_renumbering():
+    """bin_boundary rebuilds its lists only where a boundary particle changed cell (or
+    the particles were renumbered): after the piston moved 3.5 cells, and after
+    numba_parallel's re-sort, they hold every boundary particle in its own cell; a call
+    with nothing moved leaves them as they are."""
+    from backends.numba_parallel.solver import SortedSimulation
+
+    pb = _problem(ramp=0.0)
+    sim = SortedSimulation(pb, sort_every=0)
+    c = sim.bin_walls(sim.x, sim.z)
+    assert _lists_hold(sim, c, sim.x, sim.z)
+    assert not sim.k.bin_boundary(sim.x, sim.z, sim.kind, c["x0"], c["z0"], c["cell"],
+                                  c["ncx"], c["ncz"], c["head"], sim.wall_next, c["near"],
+                                  sim.wall_binned)
+    before = c["near"].copy()
+    sim.x[sim.piston_mask] += 3.5 * pb.dp
+    c = sim.bin_walls(sim.x, sim.z)
+    assert not np.array_equal(c["near"], before)
+    assert _lists_hold(sim, c, sim.x, sim.z)
+    sim.sort_by_cell()
+    assert not _lists_hold(sim, c, sim.x, sim.z)  # the old lists, in the old numbering
+    c = sim.bin_walls(sim.x, sim.z)
+    assert _lists_hold(sim, c, sim.x, sim.z)
+
+
 def test_the_near_cells_are_those_within_one_cell_of_a_boundary_particle():
     """bin_boundary's near[c] (the guard and the check skip a fluid particle whose cell
     has it 0) is 1 exactly where c or one of its eight neighbours holds a boundary

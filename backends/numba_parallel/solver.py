@@ -34,10 +34,12 @@ from backends.numba_ref.neighbours import bin_particles, make_grid
 from backends.numba_ref.solver import Simulation, uses_fastmath
 from harness.schemes import EXECUTION_DEFAULTS
 
-#: per-particle arrays that are not permuted with the particles (none today: the
-#: neighbour table and its kernel values live in ``Simulation.table``, which follows a
-#: renumbering itself, and are rebuilt at every evaluation)
-_NOT_PERMUTED: frozenset[str] = frozenset()
+#: per-particle arrays that are not permuted with the particles: the boundary's cell lists
+#: (``wall_next``) and the map of particle to cell they were built from (``wall_binned``)
+#: are in the numbering they were built in; :func:`backends.numba_ref.boundaries.bin_boundary`
+#: sees the map change after a renumbering and builds them again. (The neighbour table
+#: and its kernel values live in ``Simulation.table``, which follows a renumbering itself.)
+_NOT_PERMUTED: frozenset[str] = frozenset({"wall_next", "wall_binned"})
 
 
 class SortedSimulation(Simulation):
@@ -75,5 +77,6 @@ class SortedSimulation(Simulation):
                     setattr(obj, name, a[perm])
         if self.piston is not None:
             self.piston_x0 = full[perm][self.piston_mask]
+            self.piston_at = np.flatnonzero(self.piston_mask)
         self.table.renumber(perm)  # the Verlet list follows, no new search
         self.sorts += 1

@@ -205,27 +205,46 @@ def first_layer(x, z, kind, normal_x, normal_z, dp):
 
 
 @hot(serial=True)
-def bin_boundary(x, z, kind, x0, z0, cell, ncx, ncz, head, nxt, near):
+def bin_boundary(x, z, kind, x0, z0, cell, ncx, ncz, head, nxt, near, binned):
     """A linked cell list of the boundary particles, cells of side ``cell`` from (x0, z0):
     head[c] is the first boundary particle in cell c = iz ncx + ix, nxt[i] the next one
     (-1 ends a list); particles off the grid are clamped into its edge cells. near[c] = 1
     where a boundary particle is in c or one of its eight neighbours, so that the guard
     and the wall check pass over a fluid particle far from every wall after one load
     (most of them: in one process on case4 at dp 0.04 the two loops took ~25 ns per
-    fluid particle going over the nine cells' lists)."""
+    fluid particle going over the nine cells' lists).
+
+    ``binned[i]`` is the cell the lists hold particle i in (-1: not in them, a fluid
+    particle; -1 everywhere before the first call). The lists are a function of that
+    map alone, so where no particle's cell has changed they are left as they are and the
+    call returns False; else they are rebuilt and it returns True. Only the piston moves,
+    by about 1/500 of a cell per step at dp 0.02, so the lists are rebuilt every few
+    hundred steps (and after a renumbering of the particles, which changes the map: the
+    lists and ``binned`` are in the numbering they were built in and are not permuted).
+    Measured at dp 0.02 (80,093 cells, 3,552 boundary particles, ``docs/performance.md``):
+    building the lists took ~90 us a call, most of it on the boundary particles' cells."""
+    same = True
+    for i in range(x.size):
+        c = -1 if kind[i] == FLUID else _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
+        if c != binned[i]:
+            binned[i] = c
+            same = False
+    if same:
+        return False
     for c in range(head.size):
         head[c] = -1
         near[c] = 0
     for i in range(x.size):
-        if kind[i] == FLUID:
+        c = binned[i]
+        if c < 0:
             continue
-        c = _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
         nxt[i] = head[c]
         head[c] = i
         z_lo, z_hi, x_lo, x_hi = _block_of(c, ncx, ncz)
         for oz in range(z_lo, z_hi):
             for ox in range(x_lo, x_hi):
                 near[oz * ncx + ox] = 1
+    return True
 
 
 @njit(inline="always")
@@ -311,26 +330,28 @@ def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0,
                     j = nxt[j]
 
 
-@hot(serial=True)
+@hot
 def state_health(x, z, u, w, rho, rho0, one, xmin, xmax, zmin, zmax, box_x, box_z):
     """One pass over the state for the run's checks: (every x, z, u, w, rho finite,
     max_i |rho_i / rho0 - 1|, the first particle outside the box on the axes that
     ``box_x`` / ``box_z`` check or -1). ``rho0`` and ``one`` come in the density's
-    float type, so the ratio is the one numpy's ``abs(rho / rho0 - 1.0).max()`` gives."""
-    finite = True
+    float type, so the ratio is the one numpy's ``abs(rho / rho0 - 1.0).max()`` gives
+    where every density is finite (where one is not, the run stops on ``finite``).
+
+    Written as reductions (a count, a maximum, a minimum index), which the parallel
+    flavour's ``prange`` splits over the threads: the same three results in any order."""
+    bad = 0
     ratio = 0.0
-    first = -1
-    for i in range(x.size):
+    first = x.size
+    for i in prange(x.size):
         if not (np.isfinite(x[i]) and np.isfinite(z[i]) and np.isfinite(u[i])
                 and np.isfinite(w[i]) and np.isfinite(rho[i])):
-            finite = False
-        d = abs(rho[i] / rho0 - one)
-        if d > ratio or d != d:
-            ratio = d
-        if first < 0 and ((box_x and (x[i] < xmin or x[i] > xmax))
-                          or (box_z and (z[i] < zmin or z[i] > zmax))):
-            first = i
-    return finite, ratio, first
+            bad += 1
+        ratio = max(ratio, abs(rho[i] / rho0 - one))
+        if ((box_x and (x[i] < xmin or x[i] > xmax))
+                or (box_z and (z[i] < zmin or z[i] > zmax))):
+            first = min(first, i)
+    return bad == 0, ratio, (first if first < x.size else -1)
 
 
 @hot

@@ -24,6 +24,15 @@ def pressure(rho, rho0, c0, gamma, p_back, out, whole=0):
             out[i] = eq.tait_pressure(rho[i], rho0, b, gamma, p_back)
 
 
+@hot
+def particle_volume(mass, rho, out):
+    """out = V_i = m_i / rho_i, every particle's volume, into a buffer the caller keeps
+    (a parallel loop here, where numpy's ``mass / rho`` ran on one thread and allocated
+    a new array at every force evaluation)."""
+    for i in prange(rho.size):
+        out[i] = mass[i] / rho[i]
+
+
 def whole_exponent(gamma: float, fast: bool) -> int:
     """The ``whole`` argument of :func:`pressure`: gamma as an integer where the loops
     are the fast-math ones and gamma is a whole number (the Tait exponent 7 of every

@@ -274,11 +274,12 @@ def _compact_table_fixed(body, flags):
     return compact_table_fixed
 
 
-@hot(serial=True)
+@hot
 def max_displacement(x, z, xref, zref, lx, lz, px, pz):
-    """max_i |r_i - r_i(reference)| (minimum image on periodic axes)."""
+    """max_i |r_i - r_i(reference)| (minimum image on periodic axes); a maximum
+    reduction, the same number in any order."""
     d2 = 0.0
-    for i in range(x.size):
+    for i in prange(x.size):
         dx = minimum_image(x[i] - xref[i], px, lx)
         dz = minimum_image(z[i] - zref[i], pz, lz)
         d2 = max(d2, dx * dx + dz * dz)

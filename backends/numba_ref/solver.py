@@ -84,6 +84,7 @@ class Evaluation:
     def __post_init__(self):
         n, f = self.n, self.dtype
         self.ax, self.az, self.drho, self.p, self.mu = (np.zeros(n, f) for _ in range(5))
+        self.volume = np.zeros(n, f)
         self.bmat = np.zeros((n, 2, 2), f)
         self.bmat[:, 0, 0] = self.bmat[:, 1, 1] = 1.0
         self.det_a = np.ones(n, f)
@@ -222,6 +223,8 @@ class Simulation(TimeLoop):
         self.bound = self.kind != FLUID
         self.has_bound = bool(self.bound.any())
         self.piston_mask = self.kind == PISTON
+        #: the piston particles' indices, in piston_x0's order (a re-sort makes them anew)
+        self.piston_at = np.flatnonzero(self.piston_mask)
         self.piston = problem.piston if self.piston_mask.any() else None
         if self.piston is not None:
             self.piston_x0 = self.x[self.piston_mask] - self.piston.position(0.0)
@@ -302,7 +305,8 @@ class Simulation(TimeLoop):
         # read them (the interaction makes its pairs itself)
         tab.update(x, z, pb.domain, table=self.needs_table)
         t1 = time.perf_counter()
-        volume = self.mass / rho
+        volume = ev.volume
+        self.k.particle_volume(self.mass, rho, volume)
         if self.corrected and self.has_bound:  # Table 2, steps 5-6: who stays in the neighbourhood
             self.k.include_mask(tab.nbr, tab.dx, tab.dz, tab.count, x, z, self.kind,
                                 self.piston_back(t), self.piston is not None,
@@ -464,8 +468,8 @@ class Simulation(TimeLoop):
         """Prescribed piston position and velocity at time t; DBC density floor."""
         if self.piston is not None:
             xp, up, _ = self.piston.state(t)
-            x[self.piston_mask] = self.piston_x0 + xp
-            u[self.piston_mask] = up
+            x[self.piston_at] = self.piston_x0 + xp
+            u[self.piston_at] = up
         if not self.wall_eq18:
             self.k.clamp_density(rho, self.kind, self.pb.rho0)
 
@@ -516,6 +520,7 @@ class Simulation(TimeLoop):
         self.wall_outer = outer[self.index]
         self.wall_flag = np.zeros(pb.n, np.int8)
         self.wall_next = np.full(pb.n, -1, np.int64)
+        self.wall_binned = np.full(pb.n, -1, np.int64)  # each boundary particle's cell
         d, cell = pb.domain, float(pb.dp)
         ncx = max(1, int(math.ceil((d.xmax - d.xmin) / cell)))
         ncz = max(1, int(math.ceil((d.zmax - d.zmin) / cell)))
@@ -530,7 +535,7 @@ class Simulation(TimeLoop):
     def bin_walls(self, x, z) -> dict:
         c = self.wall_cells()
         self.k.bin_boundary(x, z, self.kind, c["x0"], c["z0"], c["cell"], c["ncx"], c["ncz"],
-                            c["head"], self.wall_next, c["near"])
+                            c["head"], self.wall_next, c["near"], self.wall_binned)
         return c
 
     def guard_walls(self, x, z, u, w) -> None:
