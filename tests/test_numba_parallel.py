@@ -32,7 +32,7 @@ def test_both_flavours_come_from_the_same_python_source():
     names = {n for n in vars(ref) if n != "flavour" and not n.startswith("_")}
     assert names == {n for n in vars(par) if n != "flavour" and not n.startswith("_")}
     assert {"build_table", "interact", "renormalisation", "predictor"} <= names
-    assert {"bin_boundary", "renumber_candidates", "wrap"} <= flavours._SERIAL
+    assert {"bin_boundary", "wrap"} <= flavours._SERIAL
     assert not {"predictor", "corrector", "max_acceleration", "state_health"} & flavours._SERIAL
     assert not {"build_table", "interact", "renormalisation"} & flavours._SERIAL
     for n in names:

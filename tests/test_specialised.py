@@ -180,5 +180,23 @@ def test_the_parallel_specialised_interaction_runs_serial_ranges():
                  if isinstance(c.cell_contents, Dispatcher)]
     assert "interact_range" in serial.py_func.__qualname__
     assert not serial.targetoptions.get("parallel")
+    # as many ranges as RANGES_PER_THREAD x numba's thread count when the loop is made:
+    # one compiled loop per thread count
+    import numba
+
+    def ranges_of(d):
+        return dict(zip(d.py_func.__code__.co_freevars,
+                        (c.cell_contents for c in d.py_func.__closure__)))["m"]
+
+    assert ranges_of(drv) == flavours.RANGES_PER_THREAD * numba.get_num_threads()
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        one = par.specialised("interact", flags)
+    finally:
+        numba.set_num_threads(before)
+    if before > 1:
+        assert one is not drv
+    assert ranges_of(one) == flavours.RANGES_PER_THREAD
     with pytest.raises(ValueError, match="no specialiser"):
         flavours.ranges("predictor", "interact_range")(lambda serial: None)

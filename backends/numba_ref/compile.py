@@ -47,6 +47,7 @@ import types
 from pathlib import Path
 from typing import Callable
 
+import numba
 from numba import njit
 from numba.core.caching import FunctionCache
 
@@ -165,12 +166,23 @@ def specialiser(name: str):
 _RANGES: dict[str, tuple[str, Callable]] = {}
 
 
+#: particle ranges per thread of a parallel loop over ranges (:func:`ranges`): numba's
+#: thread count when the loop is made (``numba.get_num_threads()``) times this. A loop that
+#: asks numba for its thread count itself cannot be cached on disk, so the count is a
+#: constant of each compiled loop (one per thread count). Each range costs a call with
+#: all the loop's arguments: on the corrected flume (gather loop), 8 ranges on two threads
+#: ran the interaction 2-4 % faster than 64 (1.600 against 1.663 ms per call at dp 0.02,
+#: 0.371 against 0.380 at dp 0.04; the standard scheme's staged loop 2.104 against 2.111),
+#: and 4 ranges per thread still share the work out evenly where a thread falls behind
+RANGES_PER_THREAD = 4
+
+
 def ranges(name: str, range_name: str):
-    """Register ``factory(serial)`` as the parallel flavour's :meth:`Kernels.specialised`
-    loop of hot function ``name``: a ``prange`` over particle ranges, each run by
-    ``serial``, hot function ``range_name`` (``name``'s loop over the particles lo <= i <
-    hi, its last two arguments) specialised with the same switches and compiled *without*
-    ``parallel``.
+    """Register ``factory(serial, m)`` as the parallel flavour's :meth:`Kernels.specialised`
+    loop of hot function ``name``: a ``prange`` over ``m`` particle ranges (m =
+    :data:`RANGES_PER_THREAD` x numba's thread count), each run by ``serial``, hot function
+    ``range_name`` (``name``'s loop over the particles lo <= i < hi, its last two
+    arguments) specialised with the same switches and compiled *without* ``parallel``.
 
     Why: numba outlines a ``prange`` body into a function of its own and hands it every
     value defined outside the loop as an argument, so the switches that a specialised
@@ -214,15 +226,18 @@ class Kernels:
         (:func:`specialiser`): called with the same arguments as ``getattr(self, name)``,
         the ones ``flags`` fixes ignored, and giving the same numbers. Compiled once per
         flavour and flags, and cached on disk like every hot function."""
-        key = (name, tuple(flags))
+        parallel = self._options.get("parallel", False) and name not in _SERIAL
+        over_ranges = parallel and name in _RANGES
+        # a loop over ranges has their number compiled in: one per thread count
+        m = RANGES_PER_THREAD * numba.get_num_threads() if over_ranges else 0
+        key = (name, tuple(flags), m)
         if key not in self._specialised:
             # the flavour's options (fast-math), parallel only for a loop that is so
             opts = {k: v for k, v in self._options.items() if k != "parallel"}
-            parallel = self._options.get("parallel", False) and name not in _SERIAL
-            if parallel and name in _RANGES:  # a prange over ranges, each run serially
+            if over_ranges:  # a prange over ranges, each run serially
                 range_name, factory = _RANGES[name]
                 fn = factory(Kernels(f"{self.flavour}_ranges", {}, options=opts).specialised(
-                    range_name, flags))
+                    range_name, flags), m)
             else:
                 fn = _SPECIALISERS[name](_inline_body(name), tuple(flags))
             tag = "_".join(str(int(f)) for f in flags)

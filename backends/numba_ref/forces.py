@@ -195,25 +195,18 @@ def _interact_range_fixed(body, flags):
     return interact_range_fixed
 
 
-#: particle ranges of the parallel specialised interactions (:func:`_ranges_of`),
-#: shared out evenly over the threads by ``prange``: a constant, because a loop that asks
-#: numba for its thread count cannot be cached on disk; 64 keeps each thread's share
-#: contiguous, as ``prange``'s own split does, on up to 64 threads
-INTERACT_RANGES = 64
-
-
 def _ranges_of(unit: int):
     """The factory (:func:`.compile.ranges`) of a parallel specialised interaction over
     ranges of ``unit`` particles each (1: :func:`interact_range`; LANE_BLOCK: the blocks of
-    :func:`interact_lanes_range`): :data:`INTERACT_RANGES` ranges shared out over the
-    threads by ``prange``, each run by ``serial``, the specialised range loop compiled
-    without ``parallel`` (:func:`.compile.ranges` says why). The same numbers as one
-    loop over every particle: each particle's sums are its own."""
-    def factory(serial):
+    :func:`interact_lanes_range`): ``m`` ranges shared out over the threads by ``prange``
+    (each thread a contiguous share, as ``prange``'s own split), each run by ``serial``,
+    the specialised range loop compiled without ``parallel`` (:func:`.compile.ranges`
+    says why). The same numbers as one loop over every particle: each particle's sums
+    are its own."""
+    def factory(serial, m):
         def interact_ranges(pairs, table, stored, x, z, fields, kind, moves, include,
                             corrected, corr, blend, bmat, prm, lap, ax, az, drho, mu_i):
             units = (x.size + unit - 1) // unit
-            m = INTERACT_RANGES
             best = np.empty(m)  # each range's max mu_i (0 for an empty one)
             for c in prange(m):
                 best[c] = serial(pairs, table, stored, x, z, fields, kind, moves, include,

@@ -286,11 +286,12 @@ def max_displacement(x, z, xref, zref, lx, lz, px, pz):
     return math.sqrt(d2)
 
 
-@hot(serial=True)
+@hot
 def renumber_candidates(cand, ccount, perm, inverse, out, out_count):
     """Candidates after the particles were renumbered (new particle q is old perm[q]):
-    row q is old row perm[q] with every index j mapped to inverse[j], sorted."""
-    for q in range(perm.size):
+    row q is old row perm[q] with every index j mapped to inverse[j], sorted (each row
+    its own, so the parallel flavour shares the rows out over the threads)."""
+    for q in prange(perm.size):
         old = perm[q]
         m = ccount[old]
         out_count[q] = m
