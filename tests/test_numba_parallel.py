@@ -33,7 +33,9 @@ def test_both_flavours_come_from_the_same_python_source():
     assert names == {n for n in vars(par) if n != "flavour" and not n.startswith("_")}
     assert {"build_table", "interact", "renormalisation", "predictor"} <= names
     assert {"bin_boundary", "wrap"} <= flavours._SERIAL
-    assert not {"predictor", "corrector", "max_acceleration", "state_health"} & flavours._SERIAL
+    streaming = {"predictor", "corrector", "max_acceleration", "state_health",
+                 "max_displacement", "particle_volume"}
+    assert streaming <= flavours._STREAMING and not streaming & flavours._SERIAL
     assert not {"build_table", "interact", "renormalisation"} & flavours._SERIAL
     for n in names:
         a, b = getattr(ref, n), getattr(par, n)
@@ -43,6 +45,26 @@ def test_both_flavours_come_from_the_same_python_source():
         assert bool(b.targetoptions.get("parallel")) == (n not in flavours._SERIAL), n
         # distinct names keep numba's on-disk caches of the two flavours apart
         assert a.py_func.__qualname__ != b.py_func.__qualname__
+
+
+def test_streaming_loops_are_threaded_only_where_the_threads_spin():
+    """With sleeping threads (OMP_WAIT_POLICY=passive) the streaming loops run on one
+    thread, under names of their own (numba's disk cache keeps the two compiles apart);
+    every other loop is the spinning flavour's, under its name."""
+    from backends.numba_parallel import threads_spin
+
+    assert threads_spin({"OMP_WAIT_POLICY": "active"}) and threads_spin({})
+    assert not threads_spin({"OMP_WAIT_POLICY": " PASSIVE "})
+    spin, sleep = flavours.parallel_kernels(), flavours.parallel_kernels(spinning=False)
+    assert spin is not sleep and spin.flavour == sleep.flavour
+    for n in flavours._SOURCES:
+        a, b = getattr(spin, n), getattr(sleep, n)
+        if n in flavours._STREAMING:
+            assert a.targetoptions.get("parallel") and not b.targetoptions.get("parallel"), n
+            assert a.py_func.__qualname__ != b.py_func.__qualname__, n
+        else:
+            assert a.targetoptions.get("parallel") == b.targetoptions.get("parallel"), n
+            assert a.py_func.__qualname__ == b.py_func.__qualname__, n
 
 
 def test_unsorted_parallel_flavour_is_bit_identical_to_the_reference():

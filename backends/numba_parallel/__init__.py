@@ -2,11 +2,12 @@
 
 The same compiled Python source as the reference (``backends.numba_ref``), built a
 second time with ``parallel=True`` (:mod:`backends.numba_ref.compile`): every outer
-particle loop is a ``prange``, every loop body gathers from neighbours and writes
-only its own particle (no write races, no atomics); the specialised interaction is a
-``prange`` over particle ranges, each the serially compiled specialised loop
-(:func:`backends.numba_ref.compile.ranges` says why). Particles are kept sorted by
-cell (:mod:`.solver`). float64 by default, float32 with ``--set precision=float32``;
+particle loop is a ``prange`` (the streaming ones, such as the predictor, only where the
+threads spin between parallel regions: :func:`threads_spin`), every loop body gathers
+from neighbours and writes only its own particle (no write races, no atomics); the
+specialised interaction is a ``prange`` over particle ranges, each the serially compiled
+specialised loop (:func:`backends.numba_ref.compile.ranges` says why). Particles are
+kept sorted by cell (:mod:`.solver`). float64 by default, float32 with ``--set precision=float32``;
 the thread count from ``--set threads=N`` (0: ``NUMBA_NUM_THREADS``, all cores).
 """
 
@@ -72,6 +73,14 @@ def others_running_now(samples: int = 5, interval: float = 0.01) -> float | None
 #: idle worker thread kept spinning while DualSPHysics ran as a child process, which then
 #: took 3x longer on two threads than on one (``docs/performance.md``)
 ACTIVE_SPIN_COUNT = 3_000_000
+
+
+def threads_spin(env=os.environ) -> bool:
+    """Whether the threads spin between parallel regions: every wait policy but
+    ``passive`` (numba's other threading layers do not read it). numba_parallel runs its
+    streaming loops (``@hot(streaming=True)``) on all threads only where they spin
+    (:func:`backends.numba_ref.compile.parallel_kernels`)."""
+    return env.get("OMP_WAIT_POLICY", "").strip().lower() != "passive"
 
 
 def bounded_spin(env) -> dict:

@@ -3,7 +3,9 @@
 :class:`SortedSimulation` is :class:`backends.numba_ref.solver.Simulation` (the same
 step, the same equations, the same compiled Python source) run with
 :func:`backends.numba_ref.compile.parallel_kernels`, where every outer particle
-loop is a ``prange`` over threads. Two things are added:
+loop is a ``prange`` over threads (the streaming ones, such as the predictor, only where
+the threads spin between parallel regions: :func:`backends.numba_parallel.threads_spin`).
+Two things are added:
 
 * every ``sort_every`` steps the particles are renumbered in cell order (the
   stable counting sort of :func:`backends.numba_ref.neighbours.bin_particles`), so
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from backends.numba_parallel import threads_spin
 from backends.numba_ref.compile import parallel_kernels
 from backends.numba_ref.neighbours import bin_particles, make_grid
 from backends.numba_ref.solver import Simulation, uses_fastmath
@@ -50,8 +53,8 @@ class SortedSimulation(Simulation):
 
     def __init__(self, problem, progress=None, sort_every: int = EXECUTION_DEFAULTS["sort_every"],
                  dtype=np.float64):
-        super().__init__(problem, progress, kernels=parallel_kernels(uses_fastmath(problem)),
-                         dtype=dtype)
+        super().__init__(problem, progress, kernels=parallel_kernels(
+            uses_fastmath(problem), spinning=threads_spin()), dtype=dtype)
         self.sort_every = int(sort_every)
         self.sorts = 0
 

@@ -330,7 +330,7 @@ def inside_walls(x, z, kind, outer, normal_x, normal_z, half, back, top, x0, z0,
                     j = nxt[j]
 
 
-@hot
+@hot(streaming=True)
 def state_health(x, z, u, w, rho, rho0, one, xmin, xmax, zmin, zmax, box_x, box_z):
     """One pass over the state for the run's checks: (every x, z, u, w, rho finite,
     max_i |rho_i / rho0 - 1|, the first particle outside the box on the axes that

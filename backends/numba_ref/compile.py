@@ -54,10 +54,19 @@ from numba.core.caching import FunctionCache
 #: hot function name -> its Python source function (filled at import by ``@hot``)
 _SOURCES: dict[str, types.FunctionType] = {}
 #: hot functions the parallel flavour also runs on one thread (``@hot(serial=True)``):
-#: streaming loops of a few flops per particle (the predictor, a clamp, a maximum),
-#: which take ~0.1 ms at 30k particles on one core, less than waking a second thread
-#: for a parallel region costs
+#: loops that scatter (the boundary bins) or cost less than a parallel region even with
+#: spinning threads (a clamp, the damping zone, the periodic wrap)
 _SERIAL: set[str] = set()
+#: streaming loops of a few flops per particle (``@hot(streaming=True)``: the predictor,
+#: the corrector, the state check, the maxima, the volumes): parallel in the flavour for
+#: spinning threads (:func:`parallel_kernels` ``spinning=True``), on one thread in the one
+#: for sleeping threads, where each parallel region waits for a thread to wake. Measured
+#: on the standard flume, two threads, serial and parallel compiles called alternately:
+#: spinning, at dp 0.02 (29,127 particles) the predictor 0.040 -> 0.021 ms and the
+#: corrector 0.068 -> 0.025 ms per call; sleeping (``OMP_WAIT_POLICY=passive``), every
+#: parallel call took ~0.07-0.09 ms however small (at dp 0.04 the acceleration maximum
+#: 0.007 -> 0.086 ms, the predictor 0.019 -> 0.092; ``docs/performance.md``)
+_STREAMING: set[str] = set()
 
 #: numba options of the fast-math flavours: every LLVM fast-math flag but nnan and ninf
 #: (NaN and inf keep their meaning: the divergence checks test for them), and no test
@@ -121,19 +130,26 @@ def cached(**options):
     return decorate
 
 
-def hot(f: types.FunctionType | None = None, *, serial: bool = False):
+def hot(f: types.FunctionType | None = None, *, serial: bool = False,
+        streaming: bool = False):
     """Compile ``f`` serially for the reference and record it for the parallel flavour.
 
-    ``@hot(serial=True)`` marks a loop too cheap to gain from threads: the parallel
-    flavour then compiles it without ``parallel=True`` as well.
+    ``@hot(serial=True)`` marks a loop that does not gain from threads: the parallel
+    flavour then compiles it without ``parallel=True`` as well. ``@hot(streaming=True)``
+    marks a streaming loop that gains only while the threads spin between parallel
+    regions (:data:`_STREAMING`).
     """
     if f is None:
-        return functools.partial(hot, serial=serial)
+        return functools.partial(hot, serial=serial, streaming=streaming)
+    if serial and streaming:
+        raise ValueError(f"{f.__name__}: serial and streaming exclude each other")
     if f.__name__ in _SOURCES and _SOURCES[f.__name__] is not f:
         raise ValueError(f"two hot functions are called {f.__name__!r}")
     _SOURCES[f.__name__] = f
     if serial:
         _SERIAL.add(f.__name__)
+    if streaming:
+        _STREAMING.add(f.__name__)
     return cached()(f)
 
 
@@ -287,14 +303,20 @@ def _flavour_copy(f: types.FunctionType, tag: str) -> types.FunctionType:
     return g
 
 
-@functools.lru_cache(maxsize=2)
-def parallel_kernels(fast: bool = False) -> Kernels:
+@functools.lru_cache(maxsize=4)
+def parallel_kernels(fast: bool = False, spinning: bool = True) -> Kernels:
     """The multi-threaded flavour: each hot source compiled with ``parallel=True``
-    (lazily: numba compiles on first call, or loads its cache); with ``fast``, also
-    with :data:`FAST_OPTIONS`."""
+    (lazily: numba compiles on first call, or loads its cache) but the ``serial`` ones,
+    and the ``streaming`` ones only with ``spinning`` threads (:data:`_STREAMING`); with
+    ``fast``, also with :data:`FAST_OPTIONS`. Both ``spinning`` settings share every
+    compiled loop but the streaming ones (the same names, so the same disk cache)."""
     _register_all()
     extra = FAST_OPTIONS if fast else {}
     tag = "parallel_fast" if fast else "parallel"
-    return Kernels(tag, {
-        name: cached(parallel=name not in _SERIAL, **extra)(_flavour_copy(f, tag))
-        for name, f in _SOURCES.items()}, options={"parallel": True, **extra})
+
+    def compiled(name, f):
+        one_thread = name in _STREAMING and not spinning
+        return cached(parallel=name not in _SERIAL and not one_thread, **extra)(
+            _flavour_copy(f, f"{tag}_1t" if one_thread else tag))
+    return Kernels(tag, {name: compiled(name, f) for name, f in _SOURCES.items()},
+                   options={"parallel": True, **extra})

@@ -24,7 +24,7 @@ def pressure(rho, rho0, c0, gamma, p_back, out, whole=0):
             out[i] = eq.tait_pressure(rho[i], rho0, b, gamma, p_back)
 
 
-@hot
+@hot(streaming=True)
 def particle_volume(mass, rho, out):
     """out = V_i = m_i / rho_i, every particle's volume, into a buffer the caller keeps
     (a parallel loop here, where numpy's ``mass / rho`` ran on one thread and allocated

@@ -15,7 +15,7 @@ from backends.sph import ids
 from .compile import hot
 
 
-@hot
+@hot(streaming=True)
 def predictor(dt, x0, z0, u0, w0, rho0_, ax, az, drho, moves, x, z, u, w, rho):
     """The half step into (x, z, u, w, rho), every entry written: a particle that does
     not move keeps its position and velocity (the caller then prescribes the piston's)."""
@@ -34,7 +34,7 @@ def predictor(dt, x0, z0, u0, w0, rho0_, ax, az, drho, moves, x, z, u, w, rho):
             z[i] = z0[i]
 
 
-@hot
+@hot(streaming=True)
 def corrector(dt, x0, z0, u0, w0, rho_n, rho_half, ax, az, drho, moves, x, z, u, w, rho):
     """The full step into (x, z, u, w, rho), every entry written (as :func:`predictor`)."""
     for i in prange(x0.size):
@@ -53,7 +53,7 @@ def corrector(dt, x0, z0, u0, w0, rho_n, rho_half, ax, az, drho, moves, x, z, u,
             z[i] = z0[i]
 
 
-@hot
+@hot(streaming=True)
 def max_acceleration(ax, az, moves):
     """max |a_i| over the moving particles (0 if none); a maximum reduction, the same
     number in any order (the parallel flavour splits it over the threads)."""

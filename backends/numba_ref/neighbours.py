@@ -274,7 +274,7 @@ def _compact_table_fixed(body, flags):
     return compact_table_fixed
 
 
-@hot
+@hot(streaming=True)
 def max_displacement(x, z, xref, zref, lx, lz, px, pz):
     """max_i |r_i - r_i(reference)| (minimum image on periodic axes); a maximum
     reduction, the same number in any order."""
