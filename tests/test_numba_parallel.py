@@ -114,6 +114,7 @@ def test_sorting_permutes_every_field_and_outputs_in_problem_order(scheme):
     np.testing.assert_allclose(x[sim.piston_mask] - sim.piston_x0, sim.piston.position(0.4),
                                atol=1e-12)
     np.testing.assert_array_equal(x[~sim.piston_mask], sim.x[~sim.piston_mask])
+    np.testing.assert_array_equal(sim.bound_at, np.flatnonzero(sim.kind != 0))
     # cell order: the cell index never decreases along the new numbering
     from backends.numba_ref.neighbours import bin_particles, make_grid
 

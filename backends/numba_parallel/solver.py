@@ -80,6 +80,6 @@ class SortedSimulation(Simulation):
                     setattr(obj, name, a[perm])
         if self.piston is not None:
             self.piston_x0 = full[perm][self.piston_mask]
-            self.piston_at = np.flatnonzero(self.piston_mask)
+        self.index_masks()
         self.table.renumber(perm)  # the Verlet list follows, no new search
         self.sorts += 1

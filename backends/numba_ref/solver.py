@@ -223,8 +223,7 @@ class Simulation(TimeLoop):
         self.bound = self.kind != FLUID
         self.has_bound = bool(self.bound.any())
         self.piston_mask = self.kind == PISTON
-        #: the piston particles' indices, in piston_x0's order (a re-sort makes them anew)
-        self.piston_at = np.flatnonzero(self.piston_mask)
+        self.index_masks()
         self.piston = problem.piston if self.piston_mask.any() else None
         if self.piston is not None:
             self.piston_x0 = self.x[self.piston_mask] - self.piston.position(0.0)
@@ -252,6 +251,14 @@ class Simulation(TimeLoop):
                                  "problem.normal for the boundary particles")
             self.normal_x = np.ascontiguousarray(nrm[:, 0], dtype=float)
             self.normal_z = np.ascontiguousarray(nrm[:, 1], dtype=float)
+
+    def index_masks(self) -> None:
+        """The indices of the boundary particles (``bound_at``) and of the piston's
+        (``piston_at``, in piston_x0's order), from the masks ``bound`` and ``piston_mask``:
+        assigning through indices costs a few microseconds where a mask over every particle
+        cost 5-26 us a call at dp 0.02. A renumbering of the particles makes them anew."""
+        self.bound_at = np.flatnonzero(self.bound)
+        self.piston_at = np.flatnonzero(self.piston_mask)
 
     #: the Verlet list's cell searches so far and the fluid particles the wall guard put
     #: back on a wall's face (summed over the steps), carried by a checkpoint
@@ -366,7 +373,7 @@ class Simulation(TimeLoop):
             self.force_params, (ev.lap_norm, ev.gux, ev.guz, ev.gwx, ev.gwz),
             ev.ax, ev.az, ev.drho, ev.mu)
         if self.wall_eq18:  # wall density is not integrated: eq. (18) gives the pressure
-            ev.drho[self.bound] = 0.0
+            ev.drho[self.bound_at] = 0.0
         if self.wall_eq18 or self.detect_fs:
             st = self.stats
             st["evaluations"] += 1
