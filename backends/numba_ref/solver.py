@@ -527,7 +527,8 @@ class Simulation(TimeLoop):
         self.wall_outer = outer[self.index]
         self.wall_flag = np.zeros(pb.n, np.int8)
         self.wall_next = np.full(pb.n, -1, np.int64)
-        self.wall_binned = np.full(pb.n, -1, np.int64)  # each boundary particle's cell
+        # the cell the lists hold each particle in (-1: none), in the lists' numbering
+        self.wall_binned = np.full(pb.n, -1, np.int64)
         d, cell = pb.domain, float(pb.dp)
         ncx = max(1, int(math.ceil((d.xmax - d.xmin) / cell)))
         ncz = max(1, int(math.ceil((d.zmax - d.zmin) / cell)))
@@ -588,7 +589,7 @@ class Simulation(TimeLoop):
         self.k.pressure(self.rho, self.pb.rho0, self.c0, self.gamma,
                         self.sp["background_pressure"], p, self.eos_whole)
         if self.wall_eq18:  # boundary pressure of the last force evaluation, eq. (18)
-            p[self.bound] = self.ev.p[self.bound]
+            p[self.bound_at] = self.ev.p[self.bound_at]
         return {name: self.in_problem_order(a) for name, a in (
             ("x", self.x), ("z", self.z), ("u", self.u), ("w", self.w), ("p", p),
             ("rho", self.rho))}
