@@ -32,9 +32,10 @@ def test_both_flavours_come_from_the_same_python_source():
     names = {n for n in vars(ref) if n != "flavour" and not n.startswith("_")}
     assert names == {n for n in vars(par) if n != "flavour" and not n.startswith("_")}
     assert {"build_table", "interact", "renormalisation", "predictor"} <= names
-    assert {"bin_boundary", "wrap"} <= flavours._SERIAL
+    assert {"wrap"} <= flavours._SERIAL
     streaming = {"predictor", "corrector", "max_acceleration", "state_health",
-                 "max_displacement", "particle_volume"}
+                 "max_displacement", "particle_volume", "bin_boundary", "clamp_density",
+                 "damp", "damp_wave", "surface_operators"}
     assert streaming <= flavours._STREAMING and not streaming & flavours._SERIAL
     assert not {"build_table", "interact", "renormalisation"} & flavours._SERIAL
     for n in names:

@@ -72,6 +72,19 @@ def free_surface_flags(kind, det_a, b_ok, bmat, wsum, cgx, cgz, h, t_det, t_sum,
         fs[i] = 1 if (at_surface or held) else 0
 
 
+@hot(streaming=True)
+def surface_operators(b_ok, fs, corr):
+    """Table 2, step 7: corr[i] = 1 where particle i takes the corrected operators, its B
+    of eq. (4) usable (``b_ok``) and i not at the free surface (fs[i] = 1: the standard
+    operators there). Returns how many particles are flagged at the surface."""
+    flagged = 0
+    for i in prange(fs.size):
+        at = fs[i] == 1
+        corr[i] = 0 if at else b_ok[i]
+        flagged += int(at)
+    return flagged
+
+
 @hot
 def correction_weights(kind, corr, det_a, t_det, width, weight):
     """weight[i]: the corrected operators' share of fluid particle i's forces with the
@@ -118,7 +131,7 @@ def wall_pressure(nbr, dxs, dzs, count, wk, fk, mass, rho, kind, include, normal
                                               h, min_det, den_min)
 
 
-@hot(serial=True)
+@hot(streaming=True)
 def clamp_density(rho, kind, rho0):
     """Dynamic boundary particles never drop below rho0 (DualSPHysics: keeps the
     boundary from sucking fluid particles in)."""
@@ -126,7 +139,7 @@ def clamp_density(rho, kind, rho0):
         rho[i] = eq.density_floor(kind[i], rho[i], rho0)
 
 
-@hot(serial=True)
+@hot(streaming=True)
 def damp(dt, x, u, w, kind, x0, x1, lam):
     """The damping zone [x0, x1] (eqs. (20)-(21)): fluid velocities times
     max(0, 1 - dt lam s^2)."""
@@ -139,7 +152,7 @@ def damp(dt, x, u, w, kind, x0, x1, lam):
         w[i] *= f
 
 
-@hot(serial=True)
+@hot(streaming=True)
 def damp_wave(dt, x, u, w, kind, x0, x1, lam, period, u_mean, w_mean):
     """``damping_form = wave``: every fluid particle's period mean of u, w is updated
     (:func:`backends.sph.equations.period_mean_update`), then in the zone only the part
@@ -204,7 +217,7 @@ def first_layer(x, z, kind, normal_x, normal_z, dp):
     return out
 
 
-@hot(serial=True)
+@hot(streaming=True)
 def bin_boundary(x, z, kind, x0, z0, cell, ncx, ncz, head, nxt, near, binned):
     """A linked cell list of the boundary particles, cells of side ``cell`` from (x0, z0):
     head[c] is the first boundary particle in cell c = iz ncx + ix, nxt[i] the next one
@@ -223,13 +236,13 @@ def bin_boundary(x, z, kind, x0, z0, cell, ncx, ncz, head, nxt, near, binned):
     lists and ``binned`` are in the numbering they were built in and are not permuted).
     Measured at dp 0.02 (80,093 cells, 3,552 boundary particles, ``docs/performance.md``):
     building the lists took ~90 us a call, most of it on the boundary particles' cells."""
-    same = True
-    for i in range(x.size):
+    changed = 0  # a count, so that the parallel flavour splits this pass over the threads
+    for i in prange(x.size):
         c = -1 if kind[i] == FLUID else _cell_of(x[i], z[i], x0, z0, cell, ncx, ncz)
         if c != binned[i]:
             binned[i] = c
-            same = False
-    if same:
+            changed += 1
+    if changed == 0:
         return False
     for c in range(head.size):
         head[c] = -1

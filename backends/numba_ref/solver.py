@@ -339,7 +339,8 @@ class Simulation(TimeLoop):
         elif sums == operators.SUMS_SHEPARD:
             self.k.kernel_sums(tab.nbr, tab.count, self.wk, self.fk, tab.dx, tab.dz, volume,
                                self.self_w, ev.wsum, ev.cgx, ev.cgz)
-        if self.corrected:
+        n_surface = 0
+        if self.corrected and not self.detect_fs:
             self.corr[:] = ev.b_ok
         if self.detect_fs:  # step 7: the standard operators at the free surface
             self.k.free_surface_flags(self.kind, ev.det_a, ev.b_ok, ev.bmat, ev.wsum,
@@ -347,7 +348,7 @@ class Simulation(TimeLoop):
                                       self.sp["fs_kernel_sum"], self.sp["fs_grad_sum"],
                                       self.sp["fs_norm_b"], self.sp["fs_det_release"],
                                       self.fs)
-            self.corr[self.fs == 1] = 0
+            n_surface = self.k.surface_operators(ev.b_ok, self.fs, self.corr)
             if self.blending:
                 self.k.correction_weights(self.kind, self.corr, ev.det_a,
                                           self.sp["fs_det_b"], self.sp["fs_blend"],
@@ -360,11 +361,11 @@ class Simulation(TimeLoop):
                         self.eos_whole)
         if self.wall_eq18:  # Table 2, step 3
             a_piston = self.piston.acceleration(t) if self.piston is not None else 0.0
-            self.k.wall_pressure(tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk,
-                                 self.mass, rho, self.kind, self.include, self.normal_x,
-                                 self.normal_z, pb.gravity[0], pb.gravity[1], a_piston, self.h,
-                                 pb.rho0, self.sp["min_det"], WALL_DEN_MIN, ev.p,
-                                 self.wall_mode)
+            self.k.wall_pressure(
+                tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk, self.mass, rho,
+                self.kind, self.include, self.normal_x, self.normal_z, pb.gravity[0],
+                pb.gravity[1], a_piston, self.h, pb.rho0, self.sp["min_det"], WALL_DEN_MIN,
+                ev.p, self.wall_mode)
         mu_max = self.interact(
             tab.pairs(), (tab.nbr, tab.dx, tab.dz, tab.count, tab.fk), self.needs_table,
             x, z, (self.mass, volume, rho, u, w, ev.p),
@@ -377,10 +378,11 @@ class Simulation(TimeLoop):
         if self.wall_eq18 or self.detect_fs:
             st = self.stats
             st["evaluations"] += 1
-            st["wall_eq18"] += int(np.count_nonzero(self.wall_mode == ids.WP_EQ18))
-            st["wall_extrapolated"] += int(np.count_nonzero(
-                self.wall_mode == ids.WP_EXTRAPOLATED))
-            st["free_surface"] += int(np.count_nonzero(self.fs))
+            # eq. (18)'s modes are set on the boundary particles only
+            modes = np.bincount(self.wall_mode[self.bound_at], minlength=ids.WP_NO_FLUID + 1)
+            st["wall_eq18"] += int(modes[ids.WP_EQ18])
+            st["wall_extrapolated"] += int(modes[ids.WP_EXTRAPOLATED])
+            st["free_surface"] += n_surface
         t3 = time.perf_counter()
         self.times.neighbours += t1 - t0
         self.times.renormalisation += t2 - t1
