@@ -696,3 +696,26 @@ def test_probe_norms_split_a_reflected_wave_from_the_incident_one():
     out = CASE.probe_norms(spec, ds)
     assert out["probe_reflection"] == pytest.approx(0.05 / 0.95, rel=1e-9)
     assert out["probe_incident_ratio"] == pytest.approx(0.95, rel=1e-9)
+
+
+@pytest.mark.parametrize("sim_class", ["serial", "sorted"])
+def test_the_run_statistics_count_the_modes_and_flags_of_each_evaluation(sim_class):
+    """The counts a run records per evaluation (eq. (18)'s modes over the boundary
+    particles, the free-surface flags) are those of the arrays the evaluation leaves, and
+    the corrected operators are switched off exactly at the flagged particles and where
+    B is unusable (Table 2, step 7), in both simulations."""
+    from backends.numba_parallel.solver import SortedSimulation
+
+    spec = make_spec("wavemaker", "corrected", dp=0.08, t_end=1.0, variant="case4",
+                     overrides={"flume_length": 3.0, "probe_x": 1.5})
+    sim = (Simulation if sim_class == "serial" else SortedSimulation)(CASE.build(spec))
+    for _ in range(30):
+        sim.step(1.0)
+    before = dict(sim.stats)
+    sim.evaluate(sim.x, sim.z, sim.u, sim.w, sim.rho)
+    got = {k: sim.stats[k] - before[k] for k in before}
+    assert got["evaluations"] == 1
+    assert got["wall_eq18"] == np.count_nonzero(sim.wall_mode == WP_EQ18) > 0
+    assert got["wall_extrapolated"] == np.count_nonzero(sim.wall_mode == WP_EXTRAPOLATED)
+    assert got["free_surface"] == np.count_nonzero(sim.fs) > 0
+    np.testing.assert_array_equal(sim.corr, np.where(sim.fs == 1, 0, sim.ev.b_ok))

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit, prange
 
 from backends.sph import cpu as eq
-from backends.sph.ids import FLUID, WP_NONE
+from backends.sph.ids import FLUID, WP_EQ18, WP_EXTRAPOLATED, WP_NONE
 
 from .compile import hot
 
@@ -129,6 +129,21 @@ def wall_pressure(nbr, dxs, dzs, count, wk, fk, mass, rho, kind, include, normal
                                  dzs[i, k], ex, ez)
         p[i], mode[i] = eq.wall_pressure_eq18(a, s, normal_x[i], normal_z[i], ex, ez, rho0,
                                               h, min_det, den_min)
+
+
+@hot(serial=True)
+def wall_mode_counts(mode, at):
+    """(how many of the boundary particles ``at`` took eq. (18), how many the
+    extrapolation): the run's statistics of :func:`wall_pressure`'s ``mode``."""
+    n_eq18 = 0
+    n_extrapolated = 0
+    for q in range(at.size):
+        m = mode[at[q]]
+        if m == WP_EQ18:
+            n_eq18 += 1
+        elif m == WP_EXTRAPOLATED:
+            n_extrapolated += 1
+    return n_eq18, n_extrapolated
 
 
 @hot(streaming=True)

@@ -295,13 +295,24 @@ class Simulation(TimeLoop):
         return self.table.fk
 
     # -- one force evaluation -------------------------------------------------
+    def piston_state(self, t: float) -> tuple[float, float, float]:
+        """The piston's (X, X', X'') at time t (:meth:`.PistonMotion.state`), kept for the
+        last t asked: a step asks for it several times at each of its three times, and
+        between the compiled loops each call from Python took ~12 us (against 1.8 us in
+        a loop of its own: the loops' data has pushed the interpreter's out of the
+        caches; line timings of the corrected flume at dp 0.02)."""
+        memo = self.__dict__.get("_piston_memo")
+        if memo is None or memo[0] != t:
+            memo = self._piston_memo = (t, self.piston.state(t))
+        return memo[1]
+
     def piston_back(self, t: float) -> float:
         """x of the piston's back face at time t (its last particle layer - dp/2)."""
         if self.piston is None:
             return 0.0
         if "_piston_x0_min" not in self.__dict__:  # a re-sort permutes, never changes it
             self._piston_x0_min = float(self.piston_x0.min())
-        return self._piston_x0_min + self.piston.position(t) - 0.5 * self.pb.dp
+        return self._piston_x0_min + self.piston_state(t)[0] - 0.5 * self.pb.dp
 
     def evaluate(self, x, z, u, w, rho, t: float | None = None) -> float:
         """One force evaluation at state (x, z, u, w, rho) and time t (default self.t)."""
@@ -360,7 +371,7 @@ class Simulation(TimeLoop):
         self.k.pressure(rho, pb.rho0, self.c0, self.gamma, self.sp["background_pressure"], ev.p,
                         self.eos_whole)
         if self.wall_eq18:  # Table 2, step 3
-            a_piston = self.piston.acceleration(t) if self.piston is not None else 0.0
+            a_piston = self.piston_state(t)[2] if self.piston is not None else 0.0
             self.k.wall_pressure(
                 tab.nbr, tab.dx, tab.dz, tab.count, self.wk, self.fk, self.mass, rho,
                 self.kind, self.include, self.normal_x, self.normal_z, pb.gravity[0],
@@ -378,10 +389,9 @@ class Simulation(TimeLoop):
         if self.wall_eq18 or self.detect_fs:
             st = self.stats
             st["evaluations"] += 1
-            # eq. (18)'s modes are set on the boundary particles only
-            modes = np.bincount(self.wall_mode[self.bound_at], minlength=ids.WP_NO_FLUID + 1)
-            st["wall_eq18"] += int(modes[ids.WP_EQ18])
-            st["wall_extrapolated"] += int(modes[ids.WP_EXTRAPOLATED])
+            n_eq18, n_extrapolated = self.k.wall_mode_counts(self.wall_mode, self.bound_at)
+            st["wall_eq18"] += n_eq18
+            st["wall_extrapolated"] += n_extrapolated
             st["free_surface"] += n_surface
         t3 = time.perf_counter()
         self.times.neighbours += t1 - t0
@@ -476,7 +486,7 @@ class Simulation(TimeLoop):
     def boundary_state(self, x, u, rho, t: float) -> None:
         """Prescribed piston position and velocity at time t; DBC density floor."""
         if self.piston is not None:
-            xp, up, _ = self.piston.state(t)
+            xp, up, _ = self.piston_state(t)
             x[self.piston_at] = self.piston_x0 + xp
             u[self.piston_at] = up
         if not self.wall_eq18:
@@ -570,8 +580,8 @@ class Simulation(TimeLoop):
                             self.wall_nz, 0.5 * self.pb.dp, back, c["top"], c["x0"], c["z0"],
                             c["cell"], c["ncx"], c["ncz"], c["head"], self.wall_next,
                             c["near"], self.wall_flag)
-        bad = np.flatnonzero(self.wall_flag)
-        if bad.size:
+        if self.wall_flag.any():
+            bad = np.flatnonzero(self.wall_flag)
             i = int(bad[np.argmin(self.index[bad])])
             f = int(self.wall_flag[i])
             where = ("behind the piston" if f == 1 else
