@@ -580,8 +580,8 @@ class Simulation(TimeLoop):
                             self.wall_nz, 0.5 * self.pb.dp, back, c["top"], c["x0"], c["z0"],
                             c["cell"], c["ncx"], c["ncz"], c["head"], self.wall_next,
                             c["near"], self.wall_flag)
-        if self.wall_flag.any():
-            bad = np.flatnonzero(self.wall_flag)
+        bad = np.flatnonzero(self.wall_flag)
+        if bad.size:
             i = int(bad[np.argmin(self.index[bad])])
             f = int(self.wall_flag[i])
             where = ("behind the piston" if f == 1 else
