@@ -46,6 +46,13 @@ steps (``max_steps``, the ordinary variable time step) and measures
   single-threaded ``numba`` ignores it). A thread count a backend does not honour
   (it used as many threads as at an earlier count) is timed once: the later
   points are ``skipped`` with the reason;
+* ``host_compute_scaling``, ``host_stream_scaling``, ``host_stream_bandwidth`` -- the
+  host's state when the point's kept run was made (:mod:`harness.hostprobe`, measured
+  before every round on ``probe threads`` threads: the largest count asked, at least 2,
+  at most numba's): how a compute-bound and a streaming loop scale from one thread to
+  those, and the bytes per second the streaming one moves on one thread. On a shared
+  machine both drop while neighbours take memory bandwidth, which no load average
+  shows; a speed-up measured then is the host's, not the code's;
 * the cost exponent a of time per step ~ N^a per backend, thread count and scheme
   (:func:`harness.metrics.cost_exponent`), the speed-up over the first backend at
   the same thread count and ``thread_speedup`` over the first thread count.
@@ -85,7 +92,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import xarray as xr
 
-from . import metrics, registry, storage
+from . import hostprobe, metrics, registry, storage
 from .cases import get_case
 from .cli_types import SetAction, assignment, comma_list, positive_int
 from .errors import HarnessError, SpecError
@@ -241,6 +248,25 @@ def _thread_counts(threads, params: dict) -> list[int]:
     return out
 
 
+#: what perf keeps of the host probe with each point: (units, long name)
+HOST_VARIABLES = {
+    "host_compute_scaling": ("1", "the host's speed-up of a compute-bound loop from one "
+                                  "thread to the probe's threads"),
+    "host_stream_scaling": ("1", "the host's speed-up of a streaming loop from one thread "
+                                 "to the probe's threads"),
+    "host_stream_bandwidth": ("bytes s-1", "bytes per second the streaming loop moved on "
+                                           "one thread"),
+}
+
+
+def _probe_threads(counts: Sequence[int]) -> int:
+    """The host probe's thread count: the largest count asked, at least 2 (a one-thread
+    study still learns whether a second core would scale), at most numba's."""
+    import numba
+
+    return max(1, min(max(2, *counts), int(numba.config.NUMBA_NUM_THREADS)))
+
+
 def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *,
          schemes: str | Sequence[str] = ("standard",), steps: int = 30,
          params: Mapping[str, Any] | None = None, repeat: int = 1, seed: int = 0,
@@ -295,7 +321,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "throughput", "throughput_wall", "time_per_step", *(f"time_{p}" for p in PHASES),
         "time_other", "solver_time", "time_startup", "time_conversion", "peak_memory",
         "max_rss", "n_particles", "harness_n_particles", "steps", "wall_time", "cpu_time",
-        "load_1min", "threads")}
+        "load_1min", "threads", *HOST_VARIABLES)}
     status = np.full(shape, "", dtype=object)
     reason = np.full(shape, "", dtype=object)
     source = np.full(shape, "", dtype=object)
@@ -327,7 +353,10 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     # drift (measured here: +-30 % over minutes) falls on every backend alike and the
     # speed-ups compare runs made seconds apart
     best: dict[tuple[int, int, int, int], dict[str, float]] = {}
+    probe_threads = _probe_threads(counts)
+    hosts: list[hostprobe.HostState] = []
     for rnd in range(int(repeat)):
+        hosts.append(hostprobe.measure(probe_threads))
         for isch, s in enumerate(schemes):
             for iv, v in enumerate(values):
                 for it, t in enumerate(counts):
@@ -336,6 +365,10 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
                         if status[idx] in NOT_TIMED:
                             continue
                         r = _time_one(b, specs[(s, v, t)])
+                        host = hosts[rnd]
+                        r.update(host_compute_scaling=host.compute_ratio,
+                                 host_stream_scaling=host.stream_ratio,
+                                 host_stream_bandwidth=host.stream_bandwidth)
                         top = best.get(idx)
                         if top is None or r["wall_time"] < top["wall_time"]:
                             best[idx] = top = r
@@ -400,6 +433,9 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "cpu_time": ("s", "process CPU time of the run, all threads"),
         "load_1min": ("1", "1-minute load average before the run"),
         "threads": ("1", "threads the backend used"),
+        **{k: (units, f"{text} (host probe of the round of the kept run, on "
+                      f"{probe_threads} threads)")
+           for k, (units, text) in HOST_VARIABLES.items()},
     }
     data = {k: (dims, v, {"units": meta[k][0], "long_name": meta[k][1]}) for k, v in num.items()}
     data["status"] = (dims, status.astype(str), {
@@ -432,6 +468,12 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     ds.attrs.update({
         "title": f"sph-harness perf: {case}", "case": case, "size_kind": key,
         "steps_requested": int(steps), "repeat": int(repeat), "cpu_count": os.cpu_count() or 0,
+        "host_probe_threads": int(probe_threads),
+        "host_probe_method": "harness.hostprobe: median of alternating one- and "
+                             f"{probe_threads}-thread calls of a compute loop "
+                             f"({hostprobe.PROBE_SIZE} float64 x {hostprobe.PROBE_ITERATIONS} "
+                             f"iterations) and of a streaming loop over "
+                             f"{hostprobe.STREAM_BYTES} bytes, before every round",
         "t_end_rule": f"t_end = {T_END_STEPS} x steps x CFL h / c0 (or dt_fixed); every "
                       "backend is given max_steps = steps",
         "memory_method": f"tracemalloc peak during one more, untimed run of each point "
@@ -473,7 +515,7 @@ def format_table(ds: xr.Dataset) -> str:
     key = ds.attrs.get("size_kind", "size")
     header = ["backend", "thr", "scheme", key, "N", "steps", "pst/s", "ms/step", "nbr", "B",
               "forces", "integ", "other", "start s", "conv s", "timing", "peak MB",
-              "speed-up", "load"]
+              "speed-up", "load", "host x", "GB/s"]
     rows = []
     for b in ds["backend"].values:
         for t in ds["threads_requested"].values:
@@ -485,7 +527,8 @@ def format_table(ds: xr.Dataset) -> str:
                     thr = f"{int(t)}" + (f"/{used:g}" if math.isfinite(used) and used != t
                                          else "")
                     if st in NOT_TIMED:
-                        rows.append([str(b), thr, str(s), f"{v:g}", *(["-"] * 14), st])
+                        rows.append([str(b), thr, str(s), f"{v:g}", *(["-"] * 14), st,
+                                     "-", "-"])
                         continue
                     rows.append([str(b), thr, str(s), f"{v:g}", f"{int(r['n_particles'])}",
                                  f"{int(r['steps'])}", f"{float(r['throughput']):.3g}",
@@ -496,13 +539,19 @@ def format_table(ds: xr.Dataset) -> str:
                                  "engine" if str(r["timing_source"].values) == "engine log"
                                  else "run",
                                  f"{float(r['peak_memory']) / 1e6:.1f}",
-                                 f"{float(r['speedup']):.2f}", f"{float(r['load_1min']):.2f}"])
+                                 f"{float(r['speedup']):.2f}", f"{float(r['load_1min']):.2f}",
+                                 *_host_cells(r)])
     widths = [max(len(h), *(len(c[i]) for c in rows)) for i, h in enumerate(header)]
     lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths))]
     lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
     lines.append("thr: threads requested[/used]; timing: run = the backend's run timed here, "
                  "engine = the external engine's own step count and solver time (start s: "
-                 "its start-up, conv s: file conversion, per run)")
+                 "its start-up, conv s: file conversion, per run); host x: the host's "
+                 "own speed-up of a compute / a streaming loop on "
+                 f"{ds.attrs.get('host_probe_threads', '-')} threads, GB/s: its one-thread "
+                 "streaming bandwidth, both measured before the round of the kept run "
+                 "(harness.hostprobe; low values: neighbours on the host took memory "
+                 "bandwidth)")
     for b in ds["backend"].values:
         for t in ds["threads_requested"].values:
             for s in ds["scheme"].values:
@@ -517,6 +566,16 @@ def format_table(ds: xr.Dataset) -> str:
         if note.strip():
             lines.append(f"left out: {note}")
     return "\n".join(lines)
+
+
+def _host_cells(r: xr.Dataset) -> list[str]:
+    """The table's host-probe cells of one point ("-" in a file from before the probe)."""
+    if "host_compute_scaling" not in r:
+        return ["-", "-"]
+    c, m = float(r["host_compute_scaling"]), float(r["host_stream_scaling"])
+    bw = float(r["host_stream_bandwidth"])
+    ratio = "-" if not (math.isfinite(c) and math.isfinite(m)) else f"{c:.2f}/{m:.2f}"
+    return [ratio, "-" if not math.isfinite(bw) else f"{bw / 1e9:.1f}"]
 
 
 def _with_threads(ds: xr.Dataset) -> xr.Dataset:
