@@ -66,6 +66,11 @@ def test_perf_file_plots_and_report(tmp_path):
     html = build_report([res.path], tmp_path / "report").html.read_text()
     assert "Throughput per backend and scheme" in html  # the report's perf table
     assert "numba_parallel" in html
+    # each timed point with the host's state before its round (harness.hostprobe)
+    for k in ("host_compute_scaling", "host_stream_scaling", "host_stream_bandwidth"):
+        assert (back[k].values > 0).all(), k
+    c = float(back["host_compute_scaling"].values.flat[0])
+    assert "host x (compute / stream)" in html and f"{c:.2f} / " in html
 
 
 def test_timed_runs_use_the_specialised_loops_unless_told_otherwise():

@@ -15,6 +15,17 @@ from .formatting import _display, _duration, _f, _int, _num, _status_of, _text
 from .loading import _Flat, _Run
 from .render import _Builder, _Details, _Section, _Table, _Text
 
+#: a perf file's host probe per point (``harness.hostprobe``), shown beside its timing
+_HOST = ("host_compute_scaling", "host_stream_scaling", "host_stream_bandwidth")
+
+
+def _host_text(p: dict) -> tuple[str, str]:
+    """(compute / stream speed-up, one-thread GB/s) of a point's host probe, or dashes."""
+    c, m, bw = (p.get(k, math.nan) for k in _HOST)
+    ratio = f"{c:.2f} / {m:.2f}" if math.isfinite(c) and math.isfinite(m) else "–"
+    return ratio, (f"{bw / 1e9:.1f}" if math.isfinite(bw) else "–")
+
+
 def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
     pts: list[dict] = []
     seen: set[tuple[str, str]] = set()
@@ -42,7 +53,7 @@ def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
         if nname is None:
             continue
         keep = ["throughput"] + [n for n in ("wall_time", "steps", "status", "spec_hash",
-                                             "backend", "scheme", "case")
+                                             "backend", "scheme", "case", *_HOST)
                                  if n in ds.data_vars and n != nname]
         sub = ds[keep]
         if nname in ds.data_vars:
@@ -72,7 +83,8 @@ def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
                  "wall_time": _f(row["wall_time"]) if "wall_time" in df.columns else math.nan,
                  "steps": _f(row["steps"]) if "steps" in df.columns else math.nan,
                  "status": str(row["status"]) if "status" in df.columns else "ok",
-                 "spec_hash": str(row["spec_hash"]) if "spec_hash" in df.columns else ""})
+                 "spec_hash": str(row["spec_hash"]) if "spec_hash" in df.columns else "",
+                 **{k: _f(row[k]) if k in df.columns else math.nan for k in _HOST}})
     return pts
 
 
@@ -126,12 +138,16 @@ def _section_performance(runs, flats, benches, b: _Builder) -> _Section | None:
                               "median pst/s", "range pst/s", "cost exponent a"], rows,
                              caption="Throughput per backend and scheme"))
         detail = [[p["source"], p["case"], p["backend"], p["scheme"], _int(p["n"]),
-                   _int(p["steps"]), _num(p["wall_time"], ".3g"), _num(p["throughput"], ".4g")]
+                   _int(p["steps"]), _num(p["wall_time"], ".3g"), _num(p["throughput"], ".4g"),
+                   *_host_text(p)]
                   for p in sorted(good, key=lambda p: (p["case"], p["backend"], p["scheme"],
                                                        p["n"]))]
         blocks.append(_Details(f"All {len(good)} timed run(s)", [_Table(
-            ["source", "case", "backend", "scheme", "particles", "steps", "wall s", "pst/s"],
-            detail)]))
+            ["source", "case", "backend", "scheme", "particles", "steps", "wall s", "pst/s",
+             "host x (compute / stream)", "host GB/s"],
+            detail, caption="host: the state of the machine before the round of a perf "
+                            "point's kept run (harness.hostprobe); low values mean "
+                            "neighbours on the host took memory bandwidth")]))
     if benches:
         blocks.append(_Text("pytest-benchmark results (times per call; IQR is the "
                             "interquartile range; ops = 1 / mean)."))
