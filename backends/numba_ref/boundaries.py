@@ -14,7 +14,6 @@ The equations are :mod:`backends.sph.equations`; their reading is in
 
 from __future__ import annotations
 
-import itertools
 
 import numpy as np
 from numba import njit, prange
@@ -209,13 +208,11 @@ def first_layer(x, z, kind, normal_x, normal_z, dp):
     tree = cKDTree(pts)
 
     def _pairs(ahead):
-        """(particle, boundary particle within half a spacing of ``ahead``) index pairs."""
-        near = tree.query_ball_point(ahead, 0.5 * dp)
-        lens = np.fromiter((len(n) for n in near), np.int64, count=bound.size)
-        i = bound[np.repeat(np.arange(bound.size), lens)]
-        j = bound[np.fromiter(itertools.chain.from_iterable(near), np.int64,
-                              count=int(lens.sum()))]
-        return i, j
+        """(particle, boundary particle within half a spacing of ``ahead``) index pairs,
+        as arrays from the two trees (a ball query per point returns Python lists: 7 ms
+        for the 3,552 boundary particles of the flume at dp 0.02, against ~1 ms)."""
+        near = cKDTree(ahead).sparse_distance_matrix(tree, 0.5 * dp, output_type="ndarray")
+        return bound[near["i"]], bound[near["j"]]
 
     i, j = _pairs(pts + dp * np.column_stack([normal_x[bound], normal_z[bound]]))
     same = ((j != i) & (kind[j] == kind[i]) & (np.abs(normal_x[j] - normal_x[i]) < 1e-9)
