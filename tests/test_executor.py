@@ -492,7 +492,8 @@ NOT_RESULT_SOURCES = {
     "harness/cli.py",
     "harness/cli_types.py", "harness/comparison.py", "harness/console.py",
     "harness/crosscheck.py", "harness/errors.py", "harness/executor.py",
-    "harness/figures.py", "harness/perf.py", "harness/plugins.py", "harness/provenance.py",
+    "harness/figures.py", "harness/hostprobe.py", "harness/perf.py", "harness/plugins.py",
+    "harness/provenance.py",
     "harness/registry.py", "harness/runcache.py", "harness/schema.py", "harness/study.py",
     "harness/sweep.py",
 }
