@@ -18,7 +18,11 @@ streaming one (``out = a * c + b`` over :data:`STREAM_BYTES` of three arrays, be
 last-level cache; ``stream_bandwidth`` on one thread, ``stream_ratio``). ``sph-harness
 perf`` measures it before each of its rounds and keeps with each point the values of the
 round its kept (fastest) run came from, so that a speed-up or a throughput is read
-against what the host allowed when it was measured.
+against what the host allowed when it was measured. Of the three, the one-thread bandwidth
+told the quiet phases here from the contended ones (44-54 GB/s against 10-37); the
+streaming loop's two-thread ratio moved between 1.2 and 2.2 from one round to the next
+within a quiet phase, and the compute ratio stays near ``threads`` unless the cores
+themselves are busy (another process on this machine).
 """
 
 from __future__ import annotations
