@@ -51,8 +51,9 @@ steps (``max_steps``, the ordinary variable time step) and measures
   before every round on ``probe threads`` threads: the largest count asked, at least 2,
   at most numba's): how a compute-bound and a streaming loop scale from one thread to
   those, and the bytes per second the streaming one moves on one thread. On a shared
-  machine both drop while neighbours take memory bandwidth, which no load average
-  shows; a speed-up measured then is the host's, not the code's;
+  machine the bandwidth drops while neighbours take memory bandwidth, which no load
+  average shows (the compute ratio drops where the cores themselves are busy); a
+  speed-up measured then is the host's, not the code's;
 * the cost exponent a of time per step ~ N^a per backend, thread count and scheme
   (:func:`harness.metrics.cost_exponent`), the speed-up over the first backend at
   the same thread count and ``thread_speedup`` over the first thread count.

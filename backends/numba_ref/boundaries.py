@@ -14,7 +14,6 @@ The equations are :mod:`backends.sph.equations`; their reading is in
 
 from __future__ import annotations
 
-
 import numpy as np
 from numba import njit, prange
 
