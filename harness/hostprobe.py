@@ -8,7 +8,7 @@ project is measured on, the kernel reports no steal time, yet for tens of minute
 time the same two-thread flume run was 1.1-1.4x instead of 1.9x faster than its one-thread
 run, and the one-thread run itself 25-30 % slower: in such a phase a plain streaming loop
 over 96 MB took 5.5 ms on one thread against 1.8 ms in a quiet one, while a loop of pure
-arithmetic still scaled 1.9-2.0x. Other tenants take memory bandwidth and shared cache,
+arithmetic still scaled 1.8-2.0x. Other tenants take memory bandwidth and shared cache,
 not cores. A figure measured in such a phase says nothing about the code.
 
 :func:`measure` times two fixed loops on one thread and on ``threads`` threads, in
@@ -33,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["HostState", "measure", "PROBE_SIZE", "PROBE_ITERATIONS", "STREAM_BYTES"]
+__all__ = ["HostState", "measure", "cells", "PROBE_SIZE", "PROBE_ITERATIONS",
+           "STREAM_BYTES"]
 
 #: elements of the compute probe's array (16,384 float64: 128 KiB, in every core's L2)
 PROBE_SIZE = 16_384
@@ -71,6 +72,15 @@ class HostState:
     def stream_bandwidth(self) -> float:
         """Bytes per second the streaming loop moved on one thread (NaN if not timed)."""
         return STREAM_BYTES / self.stream_one if self.stream_one > 0.0 else math.nan
+
+
+def cells(compute_ratio: float, stream_ratio: float, bandwidth: float,
+          missing: str = "-") -> tuple[str, str]:
+    """A point's host state as a table shows it: ("compute / stream" speed-ups, one-thread
+    GB/s), ``missing`` where a value was not measured (NaN)."""
+    ratios = (f"{compute_ratio:.2f} / {stream_ratio:.2f}"
+              if math.isfinite(compute_ratio) and math.isfinite(stream_ratio) else missing)
+    return ratios, (f"{bandwidth / 1e9:.1f}" if math.isfinite(bandwidth) else missing)
 
 
 _KERNELS = None

@@ -569,14 +569,9 @@ def format_table(ds: xr.Dataset) -> str:
     return "\n".join(lines)
 
 
-def _host_cells(r: xr.Dataset) -> list[str]:
+def _host_cells(r: xr.Dataset) -> tuple[str, str]:
     """The table's host-probe cells of one point ("-" in a file from before the probe)."""
-    if "host_compute_scaling" not in r:
-        return ["-", "-"]
-    c, m = float(r["host_compute_scaling"]), float(r["host_stream_scaling"])
-    bw = float(r["host_stream_bandwidth"])
-    ratio = "-" if not (math.isfinite(c) and math.isfinite(m)) else f"{c:.2f}/{m:.2f}"
-    return [ratio, "-" if not math.isfinite(bw) else f"{bw / 1e9:.1f}"]
+    return hostprobe.cells(*(float(r[k]) if k in r else math.nan for k in HOST_VARIABLES))
 
 
 def _with_threads(ds: xr.Dataset) -> xr.Dataset:

@@ -208,8 +208,8 @@ def first_layer(x, z, kind, normal_x, normal_z, dp):
 
     def _pairs(ahead):
         """(particle, boundary particle within half a spacing of ``ahead``) index pairs,
-        as arrays from the two trees (a ball query per point returns Python lists: 7 ms
-        for the 3,552 boundary particles of the flume at dp 0.02, against ~1 ms)."""
+        as arrays from the two trees (a ball query per point returns Python lists: the
+        whole function took 9.2 ms that way at dp 0.02, 3.8 ms this way)."""
         near = cKDTree(ahead).sparse_distance_matrix(tree, 0.5 * dp, output_type="ndarray")
         return bound[near["i"]], bound[near["j"]]
 

@@ -54,13 +54,14 @@ from numba.core.caching import FunctionCache
 #: hot function name -> its Python source function (filled at import by ``@hot``)
 _SOURCES: dict[str, types.FunctionType] = {}
 #: hot functions the parallel flavour also runs on one thread (``@hot(serial=True)``):
-#: loops that scatter (the boundary bins) or cost less than a parallel region even with
-#: spinning threads (a clamp, the damping zone, the periodic wrap)
+#: loops that cost less than a parallel region even with spinning threads (the periodic
+#: wrap, the count of eq. (18)'s modes over the boundary particles)
 _SERIAL: set[str] = set()
 #: streaming loops of a few flops per particle (``@hot(streaming=True)``: the predictor,
-#: the corrector, the state check, the maxima, the volumes): parallel in the flavour for
-#: spinning threads (:func:`parallel_kernels` ``spinning=True``), on one thread in the one
-#: for sleeping threads, where each parallel region waits for a thread to wake. Measured
+#: the corrector, the state check, the maxima, the volumes, the density floor, the
+#: damping zone, the boundary cells' pass, the free-surface switch): parallel in the
+#: flavour for spinning threads (:func:`parallel_kernels` ``spinning=True``), on one thread
+#: in the one for sleeping threads, where each parallel region waits for a thread to wake. Measured
 #: on the standard flume, two threads, serial and parallel compiles called alternately:
 #: spinning, at dp 0.02 (29,127 particles) the predictor 0.040 -> 0.021 ms and the
 #: corrector 0.068 -> 0.025 ms per call; sleeping (``OMP_WAIT_POLICY=passive``), every

@@ -10,20 +10,19 @@ import numpy as np
 import pandas as pd
 
 from .. import figures as figs
-from .. import metrics
+from .. import hostprobe, metrics
+from ..perf import HOST_VARIABLES
 from .formatting import _display, _duration, _f, _int, _num, _status_of, _text
 from .loading import _Flat, _Run
 from .render import _Builder, _Details, _Section, _Table, _Text
 
 #: a perf file's host probe per point (``harness.hostprobe``), shown beside its timing
-_HOST = ("host_compute_scaling", "host_stream_scaling", "host_stream_bandwidth")
+_HOST = tuple(HOST_VARIABLES)
 
 
 def _host_text(p: dict) -> tuple[str, str]:
     """(compute / stream speed-up, one-thread GB/s) of a point's host probe, or dashes."""
-    c, m, bw = (p.get(k, math.nan) for k in _HOST)
-    ratio = f"{c:.2f} / {m:.2f}" if math.isfinite(c) and math.isfinite(m) else "–"
-    return ratio, (f"{bw / 1e9:.1f}" if math.isfinite(bw) else "–")
+    return hostprobe.cells(*(p.get(k, math.nan) for k in _HOST), missing="–")
 
 
 def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
