@@ -103,6 +103,22 @@ class Record:
     sample_times: list[float] = field(default_factory=list)
 
 
+@dataclass(frozen=True)
+class LoopTimes:
+    """Wall seconds of this process's time loop (a resumed run's, since the resume): the
+    whole loop, its first step (with the snapshot, probe and checks of that step), and
+    the steps it took. The first step pays what a run pays once: the neighbour table's
+    allocation, the first cell search, the first touch of the arrays' memory."""
+
+    loop: float = math.nan
+    first_step: float = math.nan
+    steps: int = 0
+
+    def attrs(self) -> dict:
+        return {"loop_wall_time": self.loop, "first_step_wall_time": self.first_step,
+                "loop_steps": self.steps}
+
+
 class TimeLoop:
     """Base of an in-process solver; :meth:`run` is the loop.
 
@@ -130,6 +146,8 @@ class TimeLoop:
     """
 
     counters: tuple[str, ...] = ()
+    #: the last run's loop times (:class:`LoopTimes`)
+    loop_times: LoopTimes = LoopTimes()
 
     @property
     def probe_on(self) -> bool:
@@ -218,6 +236,9 @@ class TimeLoop:
         resume, ckpt = pb.resume, pb.checkpoint
         status, reason, t_fail = "ok", "", math.nan
         saved_steps = -1
+        # the loop's wall time, and its first step's apart: the first step allocates the
+        # neighbour table and makes the first cell search, a cost per run, not per step
+        loop0, steps0, first = time.perf_counter(), self.steps, math.nan
         try:
             while t < spec.t_end - eps:
                 if max_steps and self.steps >= max_steps:
@@ -254,6 +275,8 @@ class TimeLoop:
                 # to land on a sample time can be arbitrarily small and is no collapse
                 if self.dt_free < 1e-9 * spec.t_end and t < spec.t_end - eps:
                     raise Diverged(t, f"time step collapsed to {self.dt_free:.3g} s")
+                if self.steps == steps0 + 1:
+                    first = time.perf_counter() - loop0
                 if ckpt is not None and time.perf_counter() - last_save >= ckpt.every:
                     now = time.perf_counter()
                     with guard.holding():  # a Ctrl-C now waits for the file
@@ -271,6 +294,7 @@ class TimeLoop:
                 with guard.holding():
                     ckpt.save(self.save_state(rec, wall0 + time.perf_counter() - started))
             raise
+        self.loop_times = LoopTimes(time.perf_counter() - loop0, first, self.steps - steps0)
         ds = self.dataset(rec, t, status, reason, t_fail)
         if status == "diverged":
             add_diverged_state(ds, last)
@@ -301,6 +325,7 @@ class TimeLoop:
             "dt_min": self.dt_min if self.steps else math.nan,
             "dt_max": self.dt_max if self.steps else math.nan,
             **{f"time_{k}": v for k, v in self.phase_times().items()},
+            **self.loop_times.attrs(),
             **self.extra_attrs(),
         }
         ne = self.stats["evaluations"]

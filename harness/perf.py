@@ -54,9 +54,19 @@ steps (``max_steps``, the ordinary variable time step) and measures
   machine the bandwidth drops while neighbours take memory bandwidth, which no load
   average shows (the compute ratio drops where the cores themselves are busy); a
   speed-up measured then is the host's, not the code's;
+* ``time_first_step`` and ``time_per_step_steady`` -- from the time loop's own clock
+  (an in-process backend's ``loop_wall_time``, ``first_step_wall_time``, ``loop_steps``;
+  NaN for an external engine): the first step, which pays once per run for the
+  neighbour table's allocation, the first cell search and the first touch of the
+  arrays' memory, and the loop's time per step after it, what a long run's time per
+  step tends to. On a virtual machine whose host maps guest memory in lazily, memory
+  the guest has not used lately is slow to touch the first time (this project's
+  machine: about 1 GB/s against 20 GB/s for memory used before), so the first step of a
+  large run can cost tens of steps, and more so the larger the run;
 * the cost exponent a of time per step ~ N^a per backend, thread count and scheme
-  (:func:`harness.metrics.cost_exponent`), the speed-up over the first backend at
-  the same thread count and ``thread_speedup`` over the first thread count.
+  (:func:`harness.metrics.cost_exponent`; ``cost_exponent_steady`` of
+  ``time_per_step_steady``), the speed-up over the first backend at the same thread
+  count and ``thread_speedup`` over the first thread count.
 
 Steps and end time. Every backend is given ``max_steps`` = ``--steps`` and an end
 time ``t_end`` = :data:`T_END_STEPS` x steps x ``dt_bound``, ``dt_bound`` = CFL h / c0
@@ -221,6 +231,13 @@ def _time_one(backend: str, spec: RunSpec, traced: bool = False) -> dict[str, fl
         out[f"time_{ph}"] = float(v) / per if v is not None else math.nan
         known += out[f"time_{ph}"]
     out["time_other"] = out["time_per_step"] - known
+    # the time loop's own clock (backends.driver.LoopTimes): the first step apart, and the
+    # steps after it, which is what a long run's time per step tends to
+    loop, first = float(a.get("loop_wall_time", math.nan)), float(
+        a.get("first_step_wall_time", math.nan))
+    later = int(a.get("loop_steps", 0)) - 1
+    out["time_first_step"] = first
+    out["time_per_step_steady"] = (loop - first) / later if later > 0 else math.nan
     return out
 
 
@@ -320,7 +337,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     shape = (nb, nt, ns, nv)
     num = {k: np.full(shape, np.nan) for k in (
         "throughput", "throughput_wall", "time_per_step", *(f"time_{p}" for p in PHASES),
-        "time_other", "solver_time", "time_startup", "time_conversion", "peak_memory",
+        "time_other", "time_first_step", "time_per_step_steady", "solver_time", "time_startup", "time_conversion", "peak_memory",
         "max_rss", "n_particles", "harness_n_particles", "steps", "wall_time", "cpu_time",
         "load_1min", "threads", *HOST_VARIABLES)}
     status = np.full(shape, "", dtype=object)
@@ -385,19 +402,9 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
                             if progress is not None:
                                 progress(b, s, v, {**top, "threads_requested": t})
 
-    expo = np.full(shape[:3], np.nan)
-    expo_se = np.full(shape[:3], np.nan)
-    for ib in range(nb):
-        for it in range(nt):
-            for isch in range(ns):
-                n, tps = num["n_particles"][ib, it, isch], num["time_per_step"][ib, it, isch]
-                good = np.isfinite(tps) & (tps > 0) & (status[ib, it, isch] == "ok")
-                if np.unique(n[good]).size >= 2:
-                    try:
-                        fit = metrics.cost_exponent(n[good], tps[good])
-                        expo[ib, it, isch], expo_se[ib, it, isch] = fit.order, fit.stderr
-                    except ValueError:
-                        pass
+    expo, expo_se = _exponents(num["n_particles"], num["time_per_step"], status)
+    expo_steady, expo_steady_se = _exponents(num["n_particles"], num["time_per_step_steady"],
+                                             status)
     # the reference of the speed-ups: where a count was timed once, its time stands for it
     tps = num["time_per_step"].copy()
     for (ib, it, isch), it0 in same_as.items():
@@ -424,6 +431,10 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "time_forces": ("s", "per step: equation of state, wall pressure, interactions"),
         "time_integration": ("s", "per step: predictor, corrector, shifting, boundaries"),
         "time_other": ("s", "per step: the rest (time step, checks, snapshots, Python)"),
+        "time_first_step": ("s", "the time loop's first step (per run: the neighbour table's "
+                                 "allocation, the first cell search, first touch of memory)"),
+        "time_per_step_steady": ("s", "the time loop's wall time after its first step, per "
+                                      "step (what a long run's time per step tends to)"),
         "peak_memory": ("bytes", f"tracemalloc peak of Python/numpy allocations during a "
                                  f"{MEMORY_STEPS}-step run of the point (not a timed run)"),
         "max_rss": ("bytes", "process resident-set high-water mark after the run"),
@@ -457,6 +468,10 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     data["cost_exponent"] = (dims[:3], expo, {
         "units": "1", "long_name": "a of time per step ~ N^a (least squares in log-log)"})
     data["cost_exponent_stderr"] = (dims[:3], expo_se, {"units": "1"})
+    data["cost_exponent_steady"] = (dims[:3], expo_steady, {
+        "units": "1", "long_name": "a of time_per_step_steady ~ N^a (the steps after the "
+                                   "first; least squares in log-log)"})
+    data["cost_exponent_steady_stderr"] = (dims[:3], expo_steady_se, {"units": "1"})
     size_attrs = {"long_name": "particles per side" if key == "nx" else "particle spacing",
                   "units": "1" if key == "nx" else "m"}
     ds = xr.Dataset(data, coords={
@@ -504,6 +519,22 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     return PerfResult(ds, path, table, figures, notes)
 
 
+def _exponents(n: np.ndarray, tps: np.ndarray, status: np.ndarray):
+    """The cost exponent and its standard error of every backend x threads x scheme:
+    time per step ``tps`` ~ N^a over the sizes that ran ``ok`` (NaN with fewer than two)."""
+    expo = np.full(n.shape[:3], np.nan)
+    se = np.full(n.shape[:3], np.nan)
+    for idx in np.ndindex(*n.shape[:3]):
+        good = np.isfinite(tps[idx]) & (tps[idx] > 0) & (status[idx] == "ok")
+        if np.unique(n[idx][good]).size >= 2:
+            try:
+                fit = metrics.cost_exponent(n[idx][good], tps[idx][good])
+            except ValueError:
+                continue
+            expo[idx], se[idx] = fit.order, fit.stderr
+    return expo, se
+
+
 def _ms(v: float) -> str:
     return "-" if not math.isfinite(v) else f"{v * 1e3:.2f}"
 
@@ -515,7 +546,7 @@ def _s(v: float) -> str:
 def format_table(ds: xr.Dataset) -> str:
     key = ds.attrs.get("size_kind", "size")
     header = ["backend", "thr", "scheme", key, "N", "steps", "pst/s", "ms/step", "nbr", "B",
-              "forces", "integ", "other", "start s", "conv s", "timing", "peak MB",
+              "forces", "integ", "other", "1st ms", "start s", "conv s", "timing", "peak MB",
               "speed-up", "load", "host x", "GB/s"]
     rows = []
     for b in ds["backend"].values:
@@ -528,14 +559,16 @@ def format_table(ds: xr.Dataset) -> str:
                     thr = f"{int(t)}" + (f"/{used:g}" if math.isfinite(used) and used != t
                                          else "")
                     if st in NOT_TIMED:
-                        rows.append([str(b), thr, str(s), f"{v:g}", *(["-"] * 14), st,
+                        rows.append([str(b), thr, str(s), f"{v:g}", *(["-"] * 15), st,
                                      "-", "-"])
                         continue
                     rows.append([str(b), thr, str(s), f"{v:g}", f"{int(r['n_particles'])}",
                                  f"{int(r['steps'])}", f"{float(r['throughput']):.3g}",
                                  _ms(float(r["time_per_step"])),
                                  *(_ms(float(r[f"time_{p}"])) for p in PHASES),
-                                 _ms(float(r["time_other"])), _s(float(r["time_startup"])),
+                                 _ms(float(r["time_other"])),
+                                 _ms(float(r["time_first_step"]) if "time_first_step" in r
+                                     else math.nan), _s(float(r["time_startup"])),
                                  _s(float(r["time_conversion"])),
                                  "engine" if str(r["timing_source"].values) == "engine log"
                                  else "run",
@@ -547,7 +580,8 @@ def format_table(ds: xr.Dataset) -> str:
     lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
     lines.append("thr: threads requested[/used]; timing: run = the backend's run timed here, "
                  "engine = the external engine's own step count and solver time (start s: "
-                 "its start-up, conv s: file conversion, per run); host x: the host's "
+                 "its start-up, conv s: file conversion, per run); 1st ms: the time loop's "
+                 "first step (in ms/step too); host x: the host's "
                  "own speed-up of a compute / a streaming loop on "
                  f"{ds.attrs.get('host_probe_threads', '-')} threads, GB/s: its one-thread "
                  "streaming bandwidth, both measured before the round of the kept run "
@@ -556,17 +590,23 @@ def format_table(ds: xr.Dataset) -> str:
     for b in ds["backend"].values:
         for t in ds["threads_requested"].values:
             for s in ds["scheme"].values:
-                a = float(ds["cost_exponent"].sel(backend=b, threads_requested=t, scheme=s))
-                se = float(ds["cost_exponent_stderr"].sel(backend=b, threads_requested=t,
-                                                          scheme=s))
-                txt = "-" if not math.isfinite(a) else f"{a:.3f}" + (
-                    f" +- {se:.3f}" if math.isfinite(se) else "")
+                sel = dict(backend=b, threads_requested=t, scheme=s)
+                txt = _exponent_text(ds, "cost_exponent", sel)
+                if "cost_exponent_steady" in ds:  # files from before it have none
+                    txt += f"; after the first step {_exponent_text(ds, 'cost_exponent_steady', sel)}"
                 lines.append(f"cost exponent a (time per step ~ N^a), {b} / {int(t)} "
                              f"threads / {s}: {txt}")
     for note in str(ds.attrs.get("notes", "")).splitlines():
         if note.strip():
             lines.append(f"left out: {note}")
     return "\n".join(lines)
+
+
+def _exponent_text(ds: xr.Dataset, name: str, sel: dict) -> str:
+    a = float(ds[name].sel(**sel))
+    se = float(ds[f"{name}_stderr"].sel(**sel))
+    return "-" if not math.isfinite(a) else f"{a:.3f}" + (
+        f" +- {se:.3f}" if math.isfinite(se) else "")
 
 
 def _host_cells(r: xr.Dataset) -> tuple[str, str]:
@@ -714,7 +754,8 @@ def run_cli(args) -> int:
                         **{k: at(k, backend=b, threads_requested=t, scheme=s, size=v)
                            for k in ("n_particles", "steps", "threads", "throughput",
                                      "throughput_wall", "time_per_step", "time_startup",
-                                     "time_conversion", "speedup", "peak_memory")}}
+                                     "time_conversion", "time_first_step",
+                                     "time_per_step_steady", "speedup", "peak_memory")}}
                        for b in ds["backend"].values
                        for t in ds["threads_requested"].values for s in ds["scheme"].values
                        for v in ds["size"].values],
@@ -725,5 +766,11 @@ def run_cli(args) -> int:
                               for b in ds["backend"].values
                               for t in ds["threads_requested"].values
                               for s in ds["scheme"].values},
+            "cost_exponent_steady": {(f"{b}/{int(t)}/{s}" if ds.sizes["threads_requested"] > 1
+                                      else f"{b}/{s}"): at("cost_exponent_steady", backend=b,
+                                                             threads_requested=t, scheme=s)
+                                     for b in ds["backend"].values
+                                     for t in ds["threads_requested"].values
+                                     for s in ds["scheme"].values},
         }))
     return 1 if bad else 0

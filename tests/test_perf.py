@@ -55,6 +55,11 @@ def test_perf_file_plots_and_report(tmp_path):
     np.testing.assert_allclose(parts.values, ds["time_per_step"].values, rtol=1e-9)
     assert (ds["peak_memory"].values > 0).all()
     assert np.isfinite(ds["cost_exponent"].values).all()
+    # the time loop's first step and the steps after it lie inside the run's time
+    first, steady = ds["time_first_step"].values, ds["time_per_step_steady"].values
+    assert (first > 0).all() and (steady > 0).all()
+    assert (first + 2 * steady <= ds["solver_time"].values).all()
+    assert np.isfinite(ds["cost_exponent_steady"].values).all()
     np.testing.assert_allclose(ds["speedup"].sel(backend="numba").values, 1.0)
     assert ds["threads"].sel(backend="numba").values.max() == 1
     # the file, the plots and the report
@@ -159,3 +164,28 @@ def test_timed_runs_are_not_traced_and_the_memory_run_is(tmp_path, monkeypatch):
     assert traced == [perf_module.MEMORY_STEPS] * 2  # one traced run per point
     assert (res.dataset["peak_memory"].values > 0).all()
     assert "not traced" in res.dataset.attrs["memory_method"]
+
+
+def test_a_slow_first_step_is_told_apart_from_the_steps_after_it(tmp_path, monkeypatch):
+    """A cost paid once per run (here 0.3 s slept in the first step) lands in
+    ``time_first_step`` and in the all-in time per step, not in ``time_per_step_steady``."""
+    import time
+
+    from backends.numba_ref.solver import Simulation
+
+    real = Simulation.step
+
+    def step(self, dt_limit):
+        if self.steps == 0:
+            time.sleep(0.3)
+        return real(self, dt_limit)
+
+    monkeypatch.setattr(Simulation, "step", step)
+    res = perf("taylor_green", "numba", "8", steps=4, params=GENERIC_LOOPS, out=tmp_path,
+               plots=False)
+    r = res.dataset.isel(backend=0, threads_requested=0, scheme=0, size=0)
+    first, steady = float(r["time_first_step"]), float(r["time_per_step_steady"])
+    assert first >= 0.3
+    assert steady < 0.05  # three steps of 64 particles: milliseconds, no sleep
+    assert float(r["time_per_step"]) >= 0.3 / 4
+    assert "1st ms" in res.table and "after the first step" in res.table

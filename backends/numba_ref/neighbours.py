@@ -331,10 +331,21 @@ class VerletList:
 
     ``builds`` counts cell searches, ``evaluations`` tables made; both go into a run's
     attributes (``neighbour_builds``, ``neighbour_evaluations``) with the skin.
+
+    The widths of the candidate rows and of the table are counted, not guessed: with
+    ``stride = 0`` (the default) the first search and the first table are each one pass
+    that only counts (a zero-width array stores nothing, and the loop returns the largest
+    count), then the arrays are allocated at that count plus ``margin`` and filled. The
+    guess it replaces (4 (radius / dp)^2 + 8 slots, trimmed to the count after the first
+    table) allocated and threw away 338 MB in the first step of Taylor-Green nx 512
+    (262,144 particles, corrected: 31 slots for 20 neighbours), memory that a virtual
+    machine whose host maps guest memory in lazily is slow to touch the first time. A
+    later overflow grows a width to the new largest count plus ``margin`` and redoes the
+    pass, as before.
     """
 
     def __init__(self, n: int, radius: float, skin: float, kernels, kernel: int, h: float,
-                 with_w: bool, stride: int, dtype=np.float64, margin: int = 3,
+                 with_w: bool, stride: int = 0, dtype=np.float64, margin: int = 3,
                  specialise: bool = False):
         if skin < 0:
             raise ValueError(f"neighbour skin {skin:g} must be >= 0")
@@ -347,7 +358,7 @@ class VerletList:
         self.evaluations = 0
         self.valid = False
         reach_ratio = ((radius + skin) / radius) ** 2
-        self._alloc_candidates(int(stride * reach_ratio) + margin)
+        self._alloc_candidates(int(stride * reach_ratio) + margin if stride > 0 else 0)
         self._alloc_table(stride)
         self._trimmed = False
         self.xref = np.zeros(n)

@@ -195,7 +195,7 @@ class Simulation(TimeLoop):
         self.table = VerletList(
             n, self.radius, self.skin, self.k, self.kernel, self.h,
             with_w=self.corrected or sp["shifting"] != 0.0,
-            stride=int(4.0 * (self.radius / problem.dp) ** 2) + 8, dtype=dtype,
+            dtype=dtype,
             specialise=self.specialise)
         #: the continuous switch of the operators at the free surface (``fs_blend``)
         self.blending = bool(self.corrected and problem.free_surface
