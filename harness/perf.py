@@ -337,7 +337,8 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     shape = (nb, nt, ns, nv)
     num = {k: np.full(shape, np.nan) for k in (
         "throughput", "throughput_wall", "time_per_step", *(f"time_{p}" for p in PHASES),
-        "time_other", "time_first_step", "time_per_step_steady", "solver_time", "time_startup", "time_conversion", "peak_memory",
+        "time_other", "time_first_step", "time_per_step_steady", "solver_time",
+        "time_startup", "time_conversion", "peak_memory",
         "max_rss", "n_particles", "harness_n_particles", "steps", "wall_time", "cpu_time",
         "load_1min", "threads", *HOST_VARIABLES)}
     status = np.full(shape, "", dtype=object)
@@ -581,7 +582,7 @@ def format_table(ds: xr.Dataset) -> str:
     lines.append("thr: threads requested[/used]; timing: run = the backend's run timed here, "
                  "engine = the external engine's own step count and solver time (start s: "
                  "its start-up, conv s: file conversion, per run); 1st ms: the time loop's "
-                 "first step (in ms/step too); host x: the host's "
+                 "first step (counted in ms/step too); host x: the host's "
                  "own speed-up of a compute / a streaming loop on "
                  f"{ds.attrs.get('host_probe_threads', '-')} threads, GB/s: its one-thread "
                  "streaming bandwidth, both measured before the round of the kept run "
@@ -593,7 +594,8 @@ def format_table(ds: xr.Dataset) -> str:
                 sel = dict(backend=b, threads_requested=t, scheme=s)
                 txt = _exponent_text(ds, "cost_exponent", sel)
                 if "cost_exponent_steady" in ds:  # files from before it have none
-                    txt += f"; after the first step {_exponent_text(ds, 'cost_exponent_steady', sel)}"
+                    steady = _exponent_text(ds, "cost_exponent_steady", sel)
+                    txt += f"; after the first step {steady}"
                 lines.append(f"cost exponent a (time per step ~ N^a), {b} / {int(t)} "
                              f"threads / {s}: {txt}")
     for note in str(ds.attrs.get("notes", "")).splitlines():

@@ -70,6 +70,11 @@ def test_perf_file_plots_and_report(tmp_path):
 
     html = build_report([res.path], tmp_path / "report").html.read_text()
     assert "Throughput per backend and scheme" in html  # the report's perf table
+    assert "a after the 1st step" in html
+    # its steady exponent is the perf file's own (two sizes: the same least-squares line)
+    a = float(back["cost_exponent_steady"].sel(backend="numba", threads_requested=0,
+                                                scheme="standard"))
+    assert f"{a:.3f}" in html
     assert "numba_parallel" in html
     # each timed point with the host's state before its round (harness.hostprobe)
     for k in ("host_compute_scaling", "host_stream_scaling", "host_stream_bandwidth"):

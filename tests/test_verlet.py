@@ -72,6 +72,32 @@ def test_table_stays_exact_while_particles_move_within_half_the_skin(periodic):
     assert tab.evaluations == moves
 
 
+def test_widths_are_counted_not_guessed():
+    """With no width given, the first search and the first table each allocate their
+    rows once, at the largest count plus the margin, and hold exactly the pairs; a
+    denser cloud later grows them."""
+    rng = np.random.default_rng(8)
+    n, skin = 500, 0.2 * RADIUS
+    x, z = _cloud(rng, n)
+    domain = Domain(0.0, 1.0, 0.0, 1.0, False, False)
+    tab = VerletList(n, RADIUS, skin, reference_kernels(), ids.WENDLAND, RADIUS / 2.0,
+                     with_w=True)
+    assert tab.cand.shape == (n, 0) and tab.nbr.shape == (n, 0)  # nothing before a search
+    tab.update(x, z, domain)
+    assert tab.cand.shape[1] == int(tab.ccount.max()) + tab.margin
+    assert tab.stride == int(tab.count.max()) + tab.margin
+    for name in ("nbr", "dx", "dz", "wk", "fk"):
+        assert getattr(tab, name).shape == (n, tab.stride), name
+    _assert_exact(tab, x, z, _reference(x, z, RADIUS, None, None), RADIUS / 2.0)
+    # squeeze the cloud to half its size: every particle has ~4x the neighbours
+    first = tab.stride
+    x2, z2 = 0.25 + 0.5 * x, 0.25 + 0.5 * z
+    tab.update(x2, z2, domain)
+    assert tab.stride == int(tab.count.max()) + tab.margin > first
+    assert tab.cand.shape[1] == int(tab.ccount.max()) + tab.margin
+    _assert_exact(tab, x2, z2, _reference(x2, z2, RADIUS, None, None), RADIUS / 2.0)
+
+
 def test_a_move_past_half_the_skin_forces_a_search():
     rng = np.random.default_rng(4)
     x, z = _cloud(rng, 300)

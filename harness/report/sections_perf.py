@@ -25,6 +25,14 @@ def _host_text(p: dict) -> tuple[str, str]:
     return hostprobe.cells(*(p.get(k, math.nan) for k in _HOST), missing="–")
 
 
+def _steady_of_run(a) -> float:
+    """A run's time per step after its first, from the time loop's attributes
+    (``backends.driver.LoopTimes``), NaN where the run has none."""
+    loop, first = _f(a.get("loop_wall_time")), _f(a.get("first_step_wall_time"))
+    later = _f(a.get("loop_steps")) - 1.0
+    return (loop - first) / later if later > 0 and math.isfinite(loop - first) else math.nan
+
+
 def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
     pts: list[dict] = []
     seen: set[tuple[str, str]] = set()
@@ -43,7 +51,7 @@ def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
              "scheme": str(a.get("scheme", "?")), "n": _f(a.get("n_particles")),
              "throughput": _f(a.get("throughput")), "wall_time": _f(a.get("wall_time")),
              "steps": _f(a.get("steps")), "status": _status_of(a.get("status")),
-             "spec_hash": a.get("spec_hash", "")})
+             "spec_hash": a.get("spec_hash", ""), "steady": _steady_of_run(a)})
     for f in flats:
         ds = f.ds
         if "throughput" not in ds.data_vars:
@@ -52,7 +60,8 @@ def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
         if nname is None:
             continue
         keep = ["throughput"] + [n for n in ("wall_time", "steps", "status", "spec_hash",
-                                             "backend", "scheme", "case", *_HOST)
+                                             "backend", "scheme", "case",
+                                             "time_per_step_steady", *_HOST)
                                  if n in ds.data_vars and n != nname]
         sub = ds[keep]
         if nname in ds.data_vars:
@@ -83,6 +92,8 @@ def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
                  "steps": _f(row["steps"]) if "steps" in df.columns else math.nan,
                  "status": str(row["status"]) if "status" in df.columns else "ok",
                  "spec_hash": str(row["spec_hash"]) if "spec_hash" in df.columns else "",
+                 "steady": _f(row["time_per_step_steady"])
+                 if "time_per_step_steady" in df.columns else math.nan,
                  **{k: _f(row[k]) if k in df.columns else math.nan for k in _HOST}})
     return pts
 
@@ -119,7 +130,8 @@ def _section_performance(runs, flats, benches, b: _Builder) -> _Section | None:
                               f"{_num(fit.ci_high, '.3f')}]")
             rows.append([case, backend, scheme, str(len(ps)),
                          f"{int(n.min())} – {int(n.max())}", _num(np.median(th), ".4g"),
-                         f"{_num(th.min(), '.4g')} – {_num(th.max(), '.4g')}", a_txt])
+                         f"{_num(th.min(), '.4g')} – {_num(th.max(), '.4g')}", a_txt,
+                         _steady_exponent(ps)])
         blocks.append(_Text(
             "Throughput in particle-steps per second (N × steps / wall time of the whole run; "
             "in a perf file, an external engine's own step count and solver time from its "
@@ -127,14 +139,18 @@ def _section_performance(runs, flats, benches, b: _Builder) -> _Section | None:
             "per backend and scheme (and thread count, where a perf file has several), from "
             "the run, study, comparison and perf files. The cost exponent a is the "
             "least-squares slope of ln(time per step) against ln N (time per step ~ N^a; a = 1 is ideal), with its standard error and "
-            "95 % interval where three or more runs allow. Runs that were not ok are left out; "
+            "95 % interval where three or more runs allow; 'after the 1st step' is the same "
+            "fit of the time loop's time per step after its first step (which pays once per "
+            "run for the neighbour table's allocation and the first search), for the runs "
+            "that record it. Runs that were not ok are left out; "
             "the first run in a process includes just-in-time compilation."))
         fig = b.figure("throughput", "Particle-steps per second against particle count.",
                        lambda: figs.throughput("Throughput", series), wide=len(series) > 6)
         if fig:
             blocks.append(fig)
         blocks.append(_Table(["case", "backend", "scheme", "runs", "particles",
-                              "median pst/s", "range pst/s", "cost exponent a"], rows,
+                              "median pst/s", "range pst/s", "cost exponent a",
+                              "a after the 1st step"], rows,
                              caption="Throughput per backend and scheme"))
         detail = [[p["source"], p["case"], p["backend"], p["scheme"], _int(p["n"]),
                    _int(p["steps"]), _num(p["wall_time"], ".3g"), _num(p["throughput"], ".4g"),
@@ -195,6 +211,21 @@ def _section_performance(runs, flats, benches, b: _Builder) -> _Section | None:
     if not blocks:
         return None
     return _Section("performance", "Performance", blocks)
+
+
+def _steady_exponent(ps: list[dict]) -> str:
+    """The cost exponent of the points' time per step after the first step, with its
+    standard error; a dash where fewer than two sizes record it."""
+    good = [p for p in ps if math.isfinite(p.get("steady", math.nan)) and p["steady"] > 0]
+    n = np.array([p["n"] for p in good])
+    if np.unique(n).size < 2:
+        return "–"
+    try:
+        fit = metrics.cost_exponent(n, np.array([p["steady"] for p in good]))
+    except ValueError:
+        return "–"
+    return _num(fit.order, ".3f") + (f" ± {fit.stderr:.3f}" if math.isfinite(fit.stderr)
+                                     else "")
 
 
 _FAIL_WORDS = ("fail", "regress", "bad", "error")
