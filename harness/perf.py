@@ -231,14 +231,26 @@ def _time_one(backend: str, spec: RunSpec, traced: bool = False) -> dict[str, fl
         out[f"time_{ph}"] = float(v) / per if v is not None else math.nan
         known += out[f"time_{ph}"]
     out["time_other"] = out["time_per_step"] - known
-    # the time loop's own clock (backends.driver.LoopTimes): the first step apart, and the
-    # steps after it, which is what a long run's time per step tends to
-    loop, first = float(a.get("loop_wall_time", math.nan)), float(
-        a.get("first_step_wall_time", math.nan))
-    later = int(a.get("loop_steps", 0)) - 1
-    out["time_first_step"] = first
-    out["time_per_step_steady"] = (loop - first) / later if later > 0 else math.nan
+    out["time_first_step"] = _attr_number(a, "first_step_wall_time")
+    out["time_per_step_steady"] = steady_time_per_step(a)
     return out
+
+
+def _attr_number(attrs, key: str) -> float:
+    try:
+        return float(attrs.get(key, math.nan))
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def steady_time_per_step(attrs) -> float:
+    """A run's time per step after its first step, from the time loop's own clock (the
+    attributes of :class:`backends.driver.LoopTimes`): what a long run's time per step
+    tends to. NaN where the run records no loop times or took a single step."""
+    loop = _attr_number(attrs, "loop_wall_time")
+    first = _attr_number(attrs, "first_step_wall_time")
+    later = _attr_number(attrs, "loop_steps") - 1.0
+    return (loop - first) / later if later > 0 else math.nan
 
 
 def _thread_counts(threads, params: dict) -> list[int]:
@@ -744,6 +756,13 @@ def run_cli(args) -> int:
 
         def at(k, **sel):
             return clean(float(ds[k].sel(**sel)))
+
+        def exponents(name):
+            """keys backend/scheme, or backend/threads/scheme with several thread counts"""
+            return {(f"{b}/{int(t)}/{s}" if ds.sizes["threads_requested"] > 1
+                     else f"{b}/{s}"): at(name, backend=b, threads_requested=t, scheme=s)
+                    for b in ds["backend"].values for t in ds["threads_requested"].values
+                    for s in ds["scheme"].values}
         print(json.dumps({
             "file": str(res.path), "figures": [str(f) for f in res.figures],
             "notes": res.notes,
@@ -761,18 +780,7 @@ def run_cli(args) -> int:
                        for b in ds["backend"].values
                        for t in ds["threads_requested"].values for s in ds["scheme"].values
                        for v in ds["size"].values],
-            # keys backend/scheme, or backend/threads/scheme with several thread counts
-            "cost_exponent": {(f"{b}/{int(t)}/{s}" if ds.sizes["threads_requested"] > 1
-                               else f"{b}/{s}"): at("cost_exponent", backend=b,
-                                                      threads_requested=t, scheme=s)
-                              for b in ds["backend"].values
-                              for t in ds["threads_requested"].values
-                              for s in ds["scheme"].values},
-            "cost_exponent_steady": {(f"{b}/{int(t)}/{s}" if ds.sizes["threads_requested"] > 1
-                                      else f"{b}/{s}"): at("cost_exponent_steady", backend=b,
-                                                             threads_requested=t, scheme=s)
-                                     for b in ds["backend"].values
-                                     for t in ds["threads_requested"].values
-                                     for s in ds["scheme"].values},
+            "cost_exponent": exponents("cost_exponent"),
+            "cost_exponent_steady": exponents("cost_exponent_steady"),
         }))
     return 1 if bad else 0

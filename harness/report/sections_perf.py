@@ -11,7 +11,7 @@ import pandas as pd
 
 from .. import figures as figs
 from .. import hostprobe, metrics
-from ..perf import HOST_VARIABLES
+from ..perf import HOST_VARIABLES, steady_time_per_step
 from .formatting import _display, _duration, _f, _int, _num, _status_of, _text
 from .loading import _Flat, _Run
 from .render import _Builder, _Details, _Section, _Table, _Text
@@ -23,14 +23,6 @@ _HOST = tuple(HOST_VARIABLES)
 def _host_text(p: dict) -> tuple[str, str]:
     """(compute / stream speed-up, one-thread GB/s) of a point's host probe, or dashes."""
     return hostprobe.cells(*(p.get(k, math.nan) for k in _HOST), missing="–")
-
-
-def _steady_of_run(a) -> float:
-    """A run's time per step after its first, from the time loop's attributes
-    (``backends.driver.LoopTimes``), NaN where the run has none."""
-    loop, first = _f(a.get("loop_wall_time")), _f(a.get("first_step_wall_time"))
-    later = _f(a.get("loop_steps")) - 1.0
-    return (loop - first) / later if later > 0 and math.isfinite(loop - first) else math.nan
 
 
 def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
@@ -51,7 +43,7 @@ def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
              "scheme": str(a.get("scheme", "?")), "n": _f(a.get("n_particles")),
              "throughput": _f(a.get("throughput")), "wall_time": _f(a.get("wall_time")),
              "steps": _f(a.get("steps")), "status": _status_of(a.get("status")),
-             "spec_hash": a.get("spec_hash", ""), "steady": _steady_of_run(a)})
+             "spec_hash": a.get("spec_hash", ""), "steady": steady_time_per_step(a)})
     for f in flats:
         ds = f.ds
         if "throughput" not in ds.data_vars:
@@ -112,12 +104,7 @@ def _section_performance(runs, flats, benches, b: _Builder) -> _Section | None:
         for (case, backend, scheme), ps in sorted(groups.items()):
             n = np.array([p["n"] for p in ps])
             th = np.array([p["throughput"] for p in ps])
-            fit = None
-            if np.unique(n).size >= 2:
-                try:
-                    fit = metrics.cost_exponent(n, n / th)
-                except ValueError:
-                    fit = None
+            fit = _exponent_fit(n, n / th)
             label = f"{backend} · {scheme}" if len(cases) == 1 else f"{case} · {backend} · {scheme}"
             series.append(figs.ThroughputSeries(label, n, th,
                                                 fit.order if fit else math.nan))
@@ -213,16 +200,23 @@ def _section_performance(runs, flats, benches, b: _Builder) -> _Section | None:
     return _Section("performance", "Performance", blocks)
 
 
+def _exponent_fit(n: np.ndarray, time_per_step: np.ndarray):
+    """The cost-exponent fit of time per step against N, None with fewer than two sizes
+    or where the fit refuses the data."""
+    if np.unique(n).size < 2:
+        return None
+    try:
+        return metrics.cost_exponent(n, time_per_step)
+    except ValueError:
+        return None
+
+
 def _steady_exponent(ps: list[dict]) -> str:
     """The cost exponent of the points' time per step after the first step, with its
     standard error; a dash where fewer than two sizes record it."""
     good = [p for p in ps if math.isfinite(p.get("steady", math.nan)) and p["steady"] > 0]
-    n = np.array([p["n"] for p in good])
-    if np.unique(n).size < 2:
-        return "–"
-    try:
-        fit = metrics.cost_exponent(n, np.array([p["steady"] for p in good]))
-    except ValueError:
+    fit = _exponent_fit(np.array([p["n"] for p in good]), np.array([p["steady"] for p in good]))
+    if fit is None:
         return "–"
     return _num(fit.order, ".3f") + (f" ± {fit.stderr:.3f}" if math.isfinite(fit.stderr)
                                      else "")
