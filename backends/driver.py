@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -113,10 +114,26 @@ class LoopTimes:
     loop: float = math.nan
     first_step: float = math.nan
     steps: int = 0
+    #: per snapshot, in the order of ``snapshot_time``: the loop's clock (seconds since
+    #: it started) when the step reaching the snapshot time ended, before the snapshot
+    #: was copied (0 for the snapshot at t = 0, taken just before the loop; NaN for one a
+    #: resumed run inherited), the steps taken then (-1 inherited) and the phase sums
+    #: then (:meth:`TimeLoop.phase_times`, seconds since the run's start; NaN inherited).
+    #: The time between two snapshots is what the steps between them cost, whatever
+    #: came before: ``harness.perf --window`` times a developed flow that way.
+    snapshot_clock: tuple[float, ...] = ()
+    snapshot_steps: tuple[int, ...] = ()
+    snapshot_phases: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
 
     def attrs(self) -> dict:
-        return {"loop_wall_time": self.loop, "first_step_wall_time": self.first_step,
-                "loop_steps": self.steps}
+        out = {"loop_wall_time": self.loop, "first_step_wall_time": self.first_step,
+               "loop_steps": self.steps}
+        if self.snapshot_clock:  # an empty array is no netCDF attribute
+            out["snapshot_wall_time"] = list(self.snapshot_clock)
+            out["snapshot_steps"] = list(self.snapshot_steps)
+            for k, v in self.snapshot_phases.items():
+                out[f"snapshot_phase_{k}"] = list(v)
+        return out
 
 
 class TimeLoop:
@@ -239,11 +256,25 @@ class TimeLoop:
         # the loop's wall time, and its first step's apart: the first step allocates the
         # neighbour table and makes the first cell search, a cost per run, not per step
         loop0, steps0, first = time.perf_counter(), self.steps, math.nan
+        # the clock at each snapshot (LoopTimes): the ones taken before the loop are at
+        # its start (t = 0) or inherited from a stopped run (unknown)
+        inherited = resume is not None
+        clock = [math.nan if inherited else 0.0] * len(rec.snapshot_times)
+        steps_at = [-1 if inherited else self.steps] * len(rec.snapshot_times)
+        phases = {k: [math.nan if inherited else float(v)] * len(rec.snapshot_times)
+                  for k, v in self.phase_times().items()}
+
+        def clock_in() -> None:
+            clock.append(time.perf_counter() - loop0)
+            steps_at.append(self.steps)
+            for k, v in self.phase_times().items():
+                phases.setdefault(k, [math.nan] * (len(clock) - 1)).append(float(v))
         try:
             while t < spec.t_end - eps:
                 if max_steps and self.steps >= max_steps:
                     # stopped by max_steps: end with a snapshot of the state reached
                     if not rec.snapshot_times or rec.snapshot_times[-1] < t - eps:
+                        clock_in()
                         rec.snapshots.append(self.snapshot())
                         rec.snapshot_times.append(t)
                     reason = f"stopped by max_steps = {max_steps} at t = {t:.6g} s"
@@ -265,6 +296,7 @@ class TimeLoop:
                 if self.progress is not None:
                     self.progress(t, self.steps)
                 if out_times and t >= out_times[0] - eps:
+                    clock_in()
                     rec.snapshots.append(self.snapshot())
                     rec.snapshot_times.append(out_times.pop(0))
                 if k_sample < n_samples and t >= k_sample * interval - eps:
@@ -294,7 +326,10 @@ class TimeLoop:
                 with guard.holding():
                     ckpt.save(self.save_state(rec, wall0 + time.perf_counter() - started))
             raise
-        self.loop_times = LoopTimes(time.perf_counter() - loop0, first, self.steps - steps0)
+        n_snap = len(rec.snapshot_times)  # a Ctrl-C between a clock and its snapshot
+        self.loop_times = LoopTimes(time.perf_counter() - loop0, first, self.steps - steps0,
+                                    tuple(clock[:n_snap]), tuple(steps_at[:n_snap]),
+                                    {k: tuple(v[:n_snap]) for k, v in phases.items()})
         ds = self.dataset(rec, t, status, reason, t_fail)
         if status == "diverged":
             add_diverged_state(ds, last)

@@ -145,10 +145,34 @@ def parse_sizes(text: str | Sequence[Any]) -> tuple[str, list[float]]:
     return "dp", values
 
 
+def parse_window(text: str | Sequence[float] | None) -> tuple[float, float] | None:
+    """``"0.5:0.7"`` -> (0.5, 0.7): the simulated times that bound the timed steps of
+    ``--window`` (0 <= T0 < T1, finite); None stays None."""
+    if text is None:
+        return None
+    items = text.split(":") if isinstance(text, str) else list(text)
+    try:
+        t0, t1 = (float(str(v).strip()) for v in items)
+    except ValueError:
+        raise SpecError(f"--window: {text!r} is not T0:T1, two simulated times in "
+                        "seconds (e.g. 0.5:0.7)") from None
+    if not (math.isfinite(t0) and math.isfinite(t1) and 0.0 <= t0 < t1):
+        raise SpecError(f"--window: {text!r} needs 0 <= T0 < T1 (finite seconds of "
+                        "simulated time)")
+    return t0, t1
+
+
 def _spec(case: str, scheme: str, key: str, size, steps: int, params: Mapping[str, Any],
-          seed: int) -> RunSpec:
-    """The timed spec: ``max_steps`` = steps and t_end = T_END_STEPS x steps x dt_bound."""
+          seed: int, window: tuple[float, float] | None = None) -> RunSpec:
+    """The timed spec: ``max_steps`` = steps and t_end = T_END_STEPS x steps x dt_bound;
+    with ``window`` = (T0, T1), the run from rest to t_end = T1 with snapshots at 0, T0
+    and T1 (no ``max_steps``), timed between the last two."""
     # the loops a long run uses: specialised (a timed run is too short for "auto")
+    if window is not None:
+        t0, t1 = window
+        over = {"specialise": "on", **params}
+        return make_spec(case, scheme, t_end=t1, output_times=sorted({0.0, t0, t1}),
+                         probe_interval=t1, overrides=over, seed=seed, **{key: size})
     over = {"specialise": "on", **params, "max_steps": steps}
     probe = make_spec(case, scheme, t_end=1.0, output_times=[0.0], probe_interval=1.0,
                       overrides=over, seed=seed, **{key: size})
@@ -179,9 +203,12 @@ RECORDED_TEXT = {
 }
 
 
-def _time_one(backend: str, spec: RunSpec, traced: bool = False) -> dict[str, float]:
+def _time_one(backend: str, spec: RunSpec, traced: bool = False,
+              window: tuple[float, float] | None = None) -> dict[str, float]:
     """One run of ``spec``; with ``traced``, under ``tracemalloc`` for its peak memory
-    (``peak_memory``, else NaN): tracing slows the run, so a timed run is not traced."""
+    (``peak_memory``, else NaN): tracing slows the run, so a timed run is not traced.
+    With ``window`` the timed steps are those between the snapshots at T0 and T1
+    (:func:`window_timing`)."""
     be = get_backend(backend)
     ok, why = be.available()
     if not ok:
@@ -233,6 +260,54 @@ def _time_one(backend: str, spec: RunSpec, traced: bool = False) -> dict[str, fl
     out["time_other"] = out["time_per_step"] - known
     out["time_first_step"] = _attr_number(a, "first_step_wall_time")
     out["time_per_step_steady"] = steady_time_per_step(a)
+    if window is not None:
+        out.update(window_timing(ds, window, n))
+    return out
+
+
+def window_timing(ds: xr.Dataset, window: tuple[float, float], n: float) -> dict[str, Any]:
+    """The figures of the steps between the snapshots at T0 and T1 of a run, from the
+    clock its backend records at each snapshot (``snapshot_wall_time``,
+    ``snapshot_steps``, and an in-process backend's ``snapshot_phase_*``; see
+    :class:`backends.driver.LoopTimes`): ``steps``, ``solver_time``, ``time_per_step``
+    (= ``time_per_step_steady``), ``throughput`` and the phases per step. NaN where the
+    run did not reach T1 or records no such clock (``window_note`` says which)."""
+    nan = math.nan
+    out: dict[str, Any] = {"steps": 0, "solver_time": nan, "time_per_step": nan,
+                           "time_per_step_steady": nan, "throughput": nan,
+                           "time_other": nan, **{f"time_{ph}": nan for ph in PHASES}}
+    a = ds.attrs
+    if "snapshot_wall_time" not in a or "snapshot_steps" not in a:
+        out["window_note"] = "the backend records no clock at its snapshots"
+        return out
+    times = np.atleast_1d(np.asarray(ds["snapshot_time"].values, float))
+    clock = np.atleast_1d(np.asarray(a["snapshot_wall_time"], float))
+    steps = np.atleast_1d(np.asarray(a["snapshot_steps"], float))
+    if not (clock.size == steps.size == times.size):
+        out["window_note"] = "the clock's entries do not match the snapshots"
+        return out
+    tol = 1e-9 * max(1.0, window[1])
+    ends = []
+    for t in window:
+        k = np.nonzero(np.abs(times - t) <= tol)[0]
+        ends.append(int(k[0]) if k.size else -1)
+    if min(ends) < 0:
+        out["window_note"] = (f"the run has no snapshot at t = "
+                              f"{window[0] if ends[0] < 0 else window[1]:g} s")
+        return out
+    i0, i1 = ends
+    span, taken = clock[i1] - clock[i0], steps[i1] - steps[i0]
+    if not (math.isfinite(span) and span > 0 and taken > 0 and steps[i0] >= 0):
+        out["window_note"] = "the clock at the window's ends is not known"
+        return out
+    out.update(steps=int(taken), solver_time=float(span), time_per_step=float(span / taken),
+               time_per_step_steady=float(span / taken), throughput=float(n * taken / span))
+    known = 0.0
+    for ph in PHASES:
+        v = np.atleast_1d(np.asarray(a.get(f"snapshot_phase_{ph}", [nan] * times.size), float))
+        out[f"time_{ph}"] = float(v[i1] - v[i0]) / taken if v.size == times.size else nan
+        known += out[f"time_{ph}"]
+    out["time_other"] = out["time_per_step"] - known
     return out
 
 
@@ -298,13 +373,15 @@ def _probe_threads(counts: Sequence[int]) -> int:
 
 
 def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *,
-         schemes: str | Sequence[str] = ("standard",), steps: int = 30,
+         schemes: str | Sequence[str] = ("standard",), steps: int | None = None,
+         window: str | Sequence[float] | None = None,
          params: Mapping[str, Any] | None = None, repeat: int = 1, seed: int = 0,
          threads: str | Sequence[int] | None = None,
          out: str | Path | None = DEFAULT_OUT, plots: bool = True,
          progress=None) -> PerfResult:
     """Time every backend x thread count x scheme x size (see the module); write the
-    perf file."""
+    perf file. ``steps`` (default 30) steps from rest, or, with ``window`` = (T0, T1) or
+    ``"T0:T1"``, the steps between simulated times T0 and T1 of a run from rest to T1."""
     names = registry.canonical_labels(backends)
     schemes = [s.strip() for s in (schemes.split(",") if isinstance(schemes, str) else schemes)
                if s.strip()]
@@ -312,6 +389,11 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         raise SpecError("give at least one backend and one scheme")
     key, values = parse_sizes(sizes)
     values = sorted(values, reverse=(key == "dp"))  # smallest problem first
+    window = parse_window(window)
+    if window is not None and steps is not None:
+        raise SpecError("give --steps or --window, not both: a window times the steps "
+                        "between its two times")
+    steps = 30 if steps is None else steps
     if int(steps) < 1 or int(repeat) < 1:
         raise SpecError("--steps and --repeat must be positive integers")
     params = dict(params or {})
@@ -320,7 +402,7 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
     def with_threads(t: int) -> dict:
         return {**params, "threads": t} if threads is not None else params
 
-    specs = {(s, v, t): _spec(case, s, key, v, int(steps), with_threads(t), seed)
+    specs = {(s, v, t): _spec(case, s, key, v, int(steps), with_threads(t), seed, window)
              for s in schemes for v in values for t in counts}
     memory_specs = {(s, v, t): _spec(case, s, key, v, min(MEMORY_STEPS, int(steps)),
                                      with_threads(t), seed)
@@ -395,13 +477,13 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
                         idx = (ib, it, isch, iv)
                         if status[idx] in NOT_TIMED:
                             continue
-                        r = _time_one(b, specs[(s, v, t)])
+                        r = _time_one(b, specs[(s, v, t)], window=window)
                         host = hosts[rnd]
                         r.update(host_compute_scaling=host.compute_ratio,
                                  host_stream_scaling=host.stream_ratio,
                                  host_stream_bandwidth=host.stream_bandwidth)
                         top = best.get(idx)
-                        if top is None or r["wall_time"] < top["wall_time"]:
+                        if top is None or _faster(r, top, window is not None):
                             best[idx] = top = r
                         if rnd == int(repeat) - 1:  # the point is final: store and report it
                             top["peak_memory"] = _time_one(
@@ -409,6 +491,8 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
                             for k in num:
                                 num[k][idx] = top[k]
                             status[idx] = top["status"]
+                            if top.get("window_note"):
+                                reason[idx] = f"window: {top['window_note']}"
                             source[idx] = "engine log" if top["external"] else "harness"
                             for k in RECORDED_TEXT:
                                 recorded[k][idx] = top[k]
@@ -496,15 +580,21 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         "size": ("size", np.asarray(values, float), size_attrs)})
     ds.attrs.update({
         "title": f"sph-harness perf: {case}", "case": case, "size_kind": key,
-        "steps_requested": int(steps), "repeat": int(repeat), "cpu_count": os.cpu_count() or 0,
+        "steps_requested": 0 if window is not None else int(steps), "repeat": int(repeat),
+        "cpu_count": os.cpu_count() or 0,
         "host_probe_threads": int(probe_threads),
         "host_probe_method": "harness.hostprobe: median of alternating one- and "
                              f"{probe_threads}-thread calls of a compute loop "
                              f"({hostprobe.PROBE_SIZE} float64 x {hostprobe.PROBE_ITERATIONS} "
                              f"iterations) and of a streaming loop over "
                              f"{hostprobe.STREAM_BYTES} bytes, before every round",
-        "t_end_rule": f"t_end = {T_END_STEPS} x steps x CFL h / c0 (or dt_fixed); every "
-                      "backend is given max_steps = steps",
+        "t_end_rule": (f"t_end = {T_END_STEPS} x steps x CFL h / c0 (or dt_fixed); every "
+                       "backend is given max_steps = steps") if window is None else (
+            f"window: every backend runs from rest to t_end = {window[1]:g} s with "
+            f"snapshots at 0, {window[0]:g} and {window[1]:g} s; steps, times and "
+            "throughput are those of the steps between the last two (each backend's own "
+            "clock at its snapshots)"),
+        **({"timing_window": [float(window[0]), float(window[1])]} if window else {}),
         "memory_method": f"tracemalloc peak during one more, untimed run of each point "
                          f"of {MEMORY_STEPS} steps (Python/numpy allocations; not "
                          "numba-internal temporaries, not a child process); the timed runs "
@@ -530,6 +620,15 @@ def perf(case: str, backends: str | Sequence[str], sizes: str | Sequence[Any], *
         if plots:
             figures = write_plots(ds, out, stem)
     return PerfResult(ds, path, table, figures, notes)
+
+
+def _faster(r: Mapping[str, Any], top: Mapping[str, Any], windowed: bool) -> bool:
+    """Whether run ``r`` beats the kept one: by wall time, or with a window by its time
+    per step there (a run whose window could not be timed never beats one that was)."""
+    if not windowed:
+        return r["wall_time"] < top["wall_time"]
+    a, b = r["time_per_step"], top["time_per_step"]
+    return math.isfinite(a) and (not math.isfinite(b) or a < b)
 
 
 def _exponents(n: np.ndarray, tps: np.ndarray, status: np.ndarray):
@@ -610,6 +709,11 @@ def format_table(ds: xr.Dataset) -> str:
                     txt += f"; after the first step {steady}"
                 lines.append(f"cost exponent a (time per step ~ N^a), {b} / {int(t)} "
                              f"threads / {s}: {txt}")
+    win = np.atleast_1d(ds.attrs.get("timing_window", []))
+    if win.size == 2:
+        lines.append(f"timed over the window t = {float(win[0]):g} .. {float(win[1]):g} s of "
+                     "a run from rest: steps, pst/s and the phases are of the steps between "
+                     "those two snapshots (each backend's own clock)")
     for note in str(ds.attrs.get("notes", "")).splitlines():
         if note.strip():
             lines.append(f"left out: {note}")
@@ -715,7 +819,11 @@ def add_cli_arguments(p) -> None:
     p.add_argument("--sizes", required=True, metavar="S1,S2,...",
                    help="resolutions: integers are nx (particles per side), decimals dp (m)")
     p.add_argument("--schemes", default="standard", metavar="standard[,corrected]")
-    p.add_argument("--steps", type=positive_int, default=30, help="time steps per run (30)")
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help="time steps per run, from rest (30)")
+    p.add_argument("--window", default=None, metavar="T0:T1",
+                   help="time the steps between simulated times T0 and T1 (s) of a run from "
+                        "rest to T1, instead of --steps from rest: a developed flow")
     p.add_argument("--threads", type=comma_list(str), default=None, metavar="T1,T2,...",
                    help="thread counts given to every backend (scheme parameter threads; 0: "
                         "the backend's default); a count a backend ignores is timed once")
@@ -741,7 +849,7 @@ def run_cli(args) -> int:
                   f"({r['status']}, load {r['load_1min']:.2f})", file=sys.stderr, flush=True)
 
     res = perf(args.case, args.backends, args.sizes, schemes=args.schemes, steps=args.steps,
-               params=dict(args.params), repeat=args.repeat, seed=args.seed,
+               window=args.window, params=dict(args.params), repeat=args.repeat, seed=args.seed,
                threads=args.threads, out=args.out, plots=not args.no_plots, progress=note)
     stream = sys.stderr if args.json else sys.stdout
     print(res.table, file=stream)
@@ -765,6 +873,8 @@ def run_cli(args) -> int:
                     for s in ds["scheme"].values}
         print(json.dumps({
             "file": str(res.path), "figures": [str(f) for f in res.figures],
+            "window": [float(v) for v in np.atleast_1d(ds.attrs.get("timing_window", []))]
+            or None,
             "notes": res.notes,
             "points": [{"backend": str(b), "threads_requested": int(t), "scheme": str(s),
                         "size": float(v),

@@ -314,6 +314,33 @@ def test_perf_of_an_external_engine_uses_its_own_steps(tmp_path):
     assert "engine" in res.table
 
 
+def test_perf_window_of_an_external_engine_is_timed_by_its_own_clock(tmp_path):
+    """``--window``: the engine's SimRuntime and steps at its PARTs at T0 and T1 (from
+    ``RunPARTs.csv``), beside the harness's own clock on the same flume."""
+    ok, why = _engine()
+    if not ok:
+        pytest.skip(f"DualSPHysics not available: {why}")
+    from harness.perf import perf
+
+    res = perf("wavemaker", "numba,dualsphysics", "0.1", window="0.05:0.15", threads="1",
+               out=tmp_path, plots=False, params={"flume_length": 3.0, "probe_x": 1.0,
+                                                  "damping_length": 1.0, **GENERIC_LOOPS})
+    ds = res.dataset.isel(threads_requested=0, scheme=0, size=0)
+    assert (ds["status"].values == "ok").all()
+    eng = ds.sel(backend="dualsphysics")
+    steps, solver = int(eng["steps"]), float(eng["solver_time"])
+    # the two codes take about the same steps over the same 0.1 s (h and CFL alike)
+    harness_steps = int(ds["steps"].sel(backend="numba"))
+    assert 0.8 < steps / harness_steps < 1.25
+    # a part of the engine's own simulation time (the run's wall time less its
+    # start-up and conversion), not all of it: the steps before T0 are left out
+    whole = float(eng["wall_time"]) - float(eng["time_startup"]) - float(eng["time_conversion"])
+    assert 0 < solver < 0.9 * whole
+    assert float(eng["throughput"]) == pytest.approx(
+        float(eng["n_particles"]) * steps / solver, rel=1e-12)
+    assert "timed over the window" in res.table
+
+
 def test_the_files_with_a_backend_axis_are_cf_clean(two_codes, tmp_path):
     pytest.importorskip("compliance_checker.runner",
                         reason="compliance-checker is not installed")

@@ -116,6 +116,28 @@ def select_parts(data_dir: Path, output_times, t_last: float | None = None,
     return chosen
 
 
+def part_clock(chosen, parts: dict[str, np.ndarray]) -> tuple[list[float], list[int]]:
+    """The engine's own clock at each chosen PART (``select_parts``), from the rows of
+    ``RunPARTs.csv`` (:func:`.outputs.read_parts_csv`): ``SimRuntime`` (the solver's
+    seconds since its simulation started, PART writing included) and the steps up to
+    that PART (the sum of its ``Steps`` column, which counts each PART's own steps).
+    NaN and -1 for a PART the file has no row of."""
+    numbers = np.asarray(parts.get("Part", np.zeros(0)), float)
+    runtime = np.asarray(parts.get("SimRuntime", np.full(numbers.size, np.nan)), float)
+    steps = np.nan_to_num(np.asarray(parts.get("Steps", np.zeros(numbers.size)), float))
+    cumulative = np.cumsum(steps)
+    clock, taken = [], []
+    for _, path, _ in chosen:
+        rows = np.nonzero(numbers == float(int(Path(path).stem[5:])))[0]
+        if rows.size:
+            clock.append(float(runtime[rows[0]]))
+            taken.append(int(cumulative[rows[0]]))
+        else:
+            clock.append(math.nan)
+            taken.append(-1)
+    return clock, taken
+
+
 def _fill(out: dict[str, np.ndarray], part, head: Head) -> None:
     i = part.idp
     out["x"][i] = part.pos[:, 0]

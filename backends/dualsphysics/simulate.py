@@ -205,6 +205,9 @@ def _collect(problem, engine, opts, lay, case, motion_info, work: Path, summary:
     # snapshots: the completed ones (before any exclusion)
     chosen = dsm.select_parts(out / "data", spec.output_times, t_last=t_reached)
     ds = dsm.snapshot_dataset(head, chosen)
+    # the engine's clock at each snapshot, as the harness's time loop records its own
+    # (backends.driver.LoopTimes): what harness.perf --window times
+    clock, clock_steps = dsm.part_clock(chosen, parts)
     if status == "diverged" and k_out >= 0:
         bad = dsm.select_parts(out / "data", [t_out])
         if bad:
@@ -253,6 +256,7 @@ def _collect(problem, engine, opts, lay, case, motion_info, work: Path, summary:
         "engine_gencase_wall_time": gencase_wall,
         "engine_solver_wall_time": solver_wall,
         "engine_simulation_runtime": sim_rt,
+        **({"snapshot_wall_time": clock, "snapshot_steps": clock_steps} if clock else {}),
         "engine_total_runtime": float(summary.get("total_runtime", math.nan)),
         "engine_steps_per_second": float(summary.get("steps_per_second", math.nan)),
         "engine_t_end": t_last,

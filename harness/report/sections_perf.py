@@ -67,10 +67,16 @@ def _perf_points(runs: list[_Run], flats: list[_Flat]) -> list[dict]:
         # a perf file over several thread counts: one series per backend and count
         by_threads = ("threads_requested" in df.columns
                       and ds.sizes.get("threads_requested", 1) > 1)
+        # a perf file timed over a window of a developed flow: series of their own
+        win = np.atleast_1d(a.get("timing_window", []))
+        win_txt = (f" · t {float(win[0]):g}-{float(win[1]):g} s" if win.size == 2 else "")
         for _, row in df.iterrows():
-            if by_threads:
+            if by_threads or win_txt:
                 row = row.copy()
+            if by_threads:
                 row["backend"] = f"{row['backend']} · {int(row['threads_requested'])} thr"
+            if win_txt and "backend" in df.columns:
+                row["backend"] = f"{row['backend']}{win_txt}"
             scheme = row.get("scheme") if "scheme" in df.columns else a.get("scheme")
             if scheme is None and "variant" in df.columns:
                 scheme = row["variant"]
