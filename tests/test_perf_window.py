@@ -143,6 +143,11 @@ def test_perf_window_times_the_window_of_each_run(tmp_path):
     parts = sum(ds[f"time_{p}"] for p in PHASES) + ds["time_other"]
     np.testing.assert_allclose(parts.values, ds["time_per_step"].values, rtol=1e-9)
     assert "timed over the window t = 0.02 .. 0.05 s" in res.table
+    # the report keeps a window's points apart from the runs from rest
+    from harness.report import build_report
+
+    html = build_report([res.path], tmp_path / "report").html.read_text()
+    assert "numba · t 0.02-0.05 s" in html
 
 
 def test_perf_window_and_steps_are_one_or_the_other(tmp_path):
