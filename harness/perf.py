@@ -252,12 +252,8 @@ def _time_one(backend: str, spec: RunSpec, traced: bool = False,
     out["time_per_step"] = solver / per
     out["throughput"] = n * steps / solver if solver > 0 else math.nan
     out["throughput_wall"] = n * steps / wall if wall > 0 else math.nan
-    known = 0.0
-    for ph in PHASES:
-        v = a.get(f"time_{ph}")
-        out[f"time_{ph}"] = float(v) / per if v is not None else math.nan
-        known += out[f"time_{ph}"]
-    out["time_other"] = out["time_per_step"] - known
+    out.update(_phase_split({ph: float(a[f"time_{ph}"]) if a.get(f"time_{ph}") is not None
+                             else math.nan for ph in PHASES}, per, out["time_per_step"]))
     out["time_first_step"] = _attr_number(a, "first_step_wall_time")
     out["time_per_step_steady"] = steady_time_per_step(a)
     if window is not None:
@@ -302,12 +298,20 @@ def window_timing(ds: xr.Dataset, window: tuple[float, float], n: float) -> dict
         return out
     out.update(steps=int(taken), solver_time=float(span), time_per_step=float(span / taken),
                time_per_step_steady=float(span / taken), throughput=float(n * taken / span))
-    known = 0.0
+    sums = {}
     for ph in PHASES:
         v = np.atleast_1d(np.asarray(a.get(f"snapshot_phase_{ph}", [nan] * times.size), float))
-        out[f"time_{ph}"] = float(v[i1] - v[i0]) / taken if v.size == times.size else nan
-        known += out[f"time_{ph}"]
-    out["time_other"] = out["time_per_step"] - known
+        sums[ph] = float(v[i1] - v[i0]) if v.size == times.size else nan
+    out.update(_phase_split(sums, taken, out["time_per_step"]))
+    return out
+
+
+def _phase_split(seconds: Mapping[str, float], steps: float,
+                 time_per_step: float) -> dict[str, float]:
+    """``time_<phase>`` per step from each phase's seconds over ``steps`` steps, and
+    ``time_other``, the rest of ``time_per_step`` (NaN where a phase is unknown)."""
+    out = {f"time_{ph}": seconds[ph] / steps for ph in PHASES}
+    out["time_other"] = time_per_step - sum(out.values())
     return out
 
 

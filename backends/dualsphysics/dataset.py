@@ -34,8 +34,8 @@ import xarray as xr
 from harness.problem import FLAG_ETA_NONE, FLAG_VELOCITY_THIN
 
 from .case_xml import KC_DUMMY, Gauge
-from .outputs import (Head, part_files, part_time, read_excluded, read_mesh_velocity, read_part,
-                      read_swl_gauge)
+from .outputs import (Head, part_files, part_number, part_time, read_excluded,
+                      read_mesh_velocity, read_part, read_swl_gauge)
 
 FIELDS = ("x", "z", "u", "w", "p", "rho")
 
@@ -128,7 +128,7 @@ def part_clock(chosen, parts: dict[str, np.ndarray]) -> tuple[list[float], list[
     cumulative = np.cumsum(steps)
     clock, taken = [], []
     for _, path, _ in chosen:
-        rows = np.nonzero(numbers == float(int(Path(path).stem[5:])))[0]
+        rows = np.nonzero(numbers == float(part_number(path)))[0]
         if rows.size:
             clock.append(float(runtime[rows[0]]))
             taken.append(int(cumulative[rows[0]]))

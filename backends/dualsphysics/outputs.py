@@ -246,10 +246,15 @@ def read_part(path: str | Path) -> Part:
                 np.asarray(idp, np.int64), pos, a["Vel"], a["Rhop"], dict(it.values))
 
 
+def part_number(path: str | Path) -> int:
+    """The number of a ``Part_XXXX.bi4`` file (``RunPARTs.csv``'s ``Part`` column)."""
+    return int(Path(path).stem[5:])
+
+
 def part_files(data_dir: str | Path) -> list[Path]:
     """``Part_XXXX.bi4`` under ``data_dir``, by number."""
     files = [p for p in Path(data_dir).glob("Part_*.bi4") if p.stem[5:].isdigit()]
-    return sorted(files, key=lambda p: int(p.stem[5:]))
+    return sorted(files, key=part_number)
 
 
 def part_time(path: str | Path) -> float:
