@@ -139,16 +139,16 @@ def test_stride_grows_when_a_cluster_overflows_it():
     _assert_same(tab, _reference(x, z, radius, 1.0, 1.0))
 
 
-def test_a_too_wide_first_stride_is_trimmed_to_the_largest_count_plus_margin():
+def test_a_too_wide_first_stride_is_trimmed_to_the_largest_count():
     rng = np.random.default_rng(3)
     x, z = rng.uniform(0, 1, 300), rng.uniform(0, 1, 300)
     dom = Domain(0.0, 1.0, 0.0, 1.0, periodic_x=True, periodic_z=True)
     grid, tab = _search(dom, x, z, 0.1, stride=64)
-    assert tab.stride == int(tab.count.max()) + tab.margin < 64
+    assert tab.stride == int(tab.count.max()) < 64
     assert tab.nbr.shape == tab.dx.shape == tab.dz.shape == (x.size, tab.stride)
     assert tab.nbr.flags.c_contiguous and tab.dx.flags.c_contiguous
     _assert_same(tab, _reference(x, z, 0.1, 1.0, 1.0))
-    # the trim happens once; later updates (denser or not) only grow it
+    # later updates (denser or not) grow it where they must
     x2, z2 = (x + rng.normal(0, 0.02, x.size)) % 1.0, (z + rng.normal(0, 0.02, z.size)) % 1.0
     tab.update(x2, z2, 0.1, make_grid(dom, 0.1, x2, z2))
     assert tab.stride >= int(tab.count.max())

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from backends.numba_ref.compile import reference_kernels
-from backends.numba_ref.neighbours import VerletList, neighbour_skin
+from backends.numba_ref.neighbours import PackedRows, VerletList, neighbour_skin
 from backends.numba_ref.solver import Simulation
 from backends.sph import equations, ids
 from harness.cases import get_case
@@ -73,9 +73,9 @@ def test_table_stays_exact_while_particles_move_within_half_the_skin(periodic):
 
 
 def test_widths_are_counted_not_guessed():
-    """With no width given, the first search and the first table each allocate their
-    rows once, at the largest count plus the margin, and hold exactly the pairs; a
-    denser cloud later grows them."""
+    """With no width given, the first search and the first table each make their rows
+    once, exactly as wide as the largest count, and hold exactly the pairs; a denser
+    cloud later widens them."""
     rng = np.random.default_rng(8)
     n, skin = 500, 0.2 * RADIUS
     x, z = _cloud(rng, n)
@@ -84,8 +84,8 @@ def test_widths_are_counted_not_guessed():
                      with_w=True)
     assert tab.cand.shape == (n, 0) and tab.nbr.shape == (n, 0)  # nothing before a search
     tab.update(x, z, domain)
-    assert tab.cand.shape[1] == int(tab.ccount.max()) + tab.margin
-    assert tab.stride == int(tab.count.max()) + tab.margin
+    assert tab.cand.shape[1] == int(tab.ccount.max())
+    assert tab.stride == int(tab.count.max())
     for name in ("nbr", "dx", "dz", "wk", "fk"):
         assert getattr(tab, name).shape == (n, tab.stride), name
     _assert_exact(tab, x, z, _reference(x, z, RADIUS, None, None), RADIUS / 2.0)
@@ -93,9 +93,46 @@ def test_widths_are_counted_not_guessed():
     first = tab.stride
     x2, z2 = 0.25 + 0.5 * x, 0.25 + 0.5 * z
     tab.update(x2, z2, domain)
-    assert tab.stride == int(tab.count.max()) + tab.margin > first
-    assert tab.cand.shape[1] == int(tab.ccount.max()) + tab.margin
+    assert tab.stride == int(tab.count.max()) > first
+    assert tab.cand.shape[1] == int(tab.ccount.max())
     _assert_exact(tab, x2, z2, _reference(x2, z2, RADIUS, None, None), RADIUS / 2.0)
+
+
+def test_packed_rows_lie_end_to_end_and_widen_in_their_spare_columns():
+    """Row i + 1 starts right where row i's last slot ends (no slots between a row's
+    width and the next row); a width within the spare margin is viewed again in the same
+    memory, a wider one gets new memory; narrowing keeps every row's first slots."""
+    rows = PackedRows(5, {"a": np.int32, "b": np.float64}, margin=2)
+    rows.fit(3)
+    for name, itemsize in (("a", 4), ("b", 8)):
+        arr = getattr(rows, name)
+        assert arr.shape == (5, 3) and arr.flags.c_contiguous
+        assert arr.strides == (3 * itemsize, itemsize)
+    rows.b[:] = np.arange(15.0).reshape(5, 3)
+    buf = rows.b.base
+    rows.fit(5)  # 3 + margin 2: the same buffer
+    assert rows.b.shape == (5, 5) and np.shares_memory(rows.b, buf)
+    rows.fit(6)  # past the spare columns: a new buffer of 6 + 2 columns
+    assert rows.b.shape == (5, 6) and not np.shares_memory(rows.b, buf)
+    rows.b[:] = np.arange(30.0).reshape(5, 6)
+    rows.tighten(4)  # 6 <= 4 + 2 margin: left as it is
+    assert rows.width == 6
+    rows.tighten(1)  # 6 > 1 + 4: narrowed to 1, the first slot of each row kept
+    assert rows.b.shape == (5, 1) and rows.b.flags.c_contiguous
+    assert rows.b[:, 0].tolist() == [0.0, 6.0, 12.0, 18.0, 24.0]
+
+
+def test_a_runs_table_rows_are_as_wide_as_its_largest_neighbour_count():
+    """After a few steps of a flume the neighbour table and the candidate rows carry no
+    unused slots beyond the largest count (within the 2 margin a width may keep)."""
+    spec = make_spec("wavemaker", "corrected", dp=0.1, t_end=1.0,
+                     overrides={"flume_length": 3.0, "probe_x": 1.5})
+    sim = Simulation(get_case("wavemaker").build(spec))
+    for _ in range(5):
+        sim.step(1.0)
+    tab = sim.table
+    assert tab.stride == int(tab.count.max())
+    assert int(tab.ccount.max()) <= tab.cand.shape[1] <= int(tab.ccount.max()) + 2 * tab.margin
 
 
 def test_a_move_past_half_the_skin_forces_a_search():

@@ -314,6 +314,58 @@ def neighbour_skin(problem, radius: float, fraction: float) -> float:
     return skin
 
 
+class PackedRows:
+    """Row arrays of one width, each row right behind the one before: ``(n, width)``
+    C-contiguous views of flat buffers that hold ``width + margin`` columns.
+
+    The passes over the pairs read a particle's row from its first slot to its count and
+    then the next particle's, so the slots between a count and the width are memory
+    traffic that carries nothing. The rows are therefore exactly as wide as the largest
+    count (:meth:`fit`), and the ``margin`` columns of spare memory let a width that grows
+    by a few slots be viewed again without a new allocation. Measured (one process, the
+    same state stepped alternately, corrected flume dp 0.02, 19.3 neighbours on average,
+    at most 20): rows of 20 slots instead of the largest count plus 3 (23) made a step of
+    the reference 1.06x faster and numba_parallel's two-thread step 1.04x, bit-identical.
+
+    A new view reorders where the rows lie, so after :meth:`fit` the rows must be filled
+    again; :meth:`tighten` narrows filled rows and keeps their contents."""
+
+    def __init__(self, n: int, dtypes: dict, margin: int):
+        self.n, self.margin = int(n), int(margin)
+        self._dtypes = dict(dtypes)
+        self.width = -1
+        self._capacity = -1
+        self._buffers: dict[str, np.ndarray] = {}
+
+    def fit(self, width: int) -> None:
+        """View the rows at ``width`` columns (contents undefined), allocating buffers of
+        ``width + margin`` columns where the present ones are too small."""
+        width = max(0, int(width))
+        if width > self._capacity:
+            self._capacity = width + self.margin if width > 0 else 0
+            self._buffers = {name: np.zeros(self.n * self._capacity, dt)
+                             for name, dt in self._dtypes.items()}
+        self._view(width)
+
+    def tighten(self, largest: int) -> None:
+        """After a fill whose largest count was ``largest``: narrow rows wider than
+        ``largest + 2 margin`` to ``largest``, keeping each row's first ``largest``
+        slots."""
+        largest = int(largest)
+        if self.width <= largest + 2 * self.margin:
+            return
+        kept = {name: getattr(self, name)[:, :largest].copy() for name in self._dtypes}
+        self._view(largest)
+        for name, a in kept.items():
+            getattr(self, name)[:, :] = a
+
+    def _view(self, width: int) -> None:
+        self.width = width
+        size = self.n * width
+        for name, buf in self._buffers.items():
+            setattr(self, name, buf[:size].reshape(self.n, width))
+
+
 class VerletList:
     """The neighbour table of every force evaluation from a Verlet list with a skin.
 
@@ -335,13 +387,14 @@ class VerletList:
     The widths of the candidate rows and of the table are counted, not guessed: with
     ``stride = 0`` (the default) the first search and the first table are each one pass
     that only counts (a zero-width array stores nothing, and the loop returns the largest
-    count), then the arrays are allocated at that count plus ``margin`` and filled. The
-    guess it replaces (4 (radius / dp)^2 + 8 slots, trimmed to the count after the first
-    table) allocated and threw away 338 MB in the first step of Taylor-Green nx 512
-    (262,144 particles, corrected: 31 slots for 20 neighbours), memory that a virtual
-    machine whose host maps guest memory in lazily is slow to touch the first time. A
-    later overflow grows a width to the new largest count plus ``margin`` and redoes the
-    pass, as before.
+    count), then the rows are made exactly that wide (:class:`PackedRows`, with ``margin``
+    spare columns of memory behind them) and filled. The guess it replaces (4 (radius /
+    dp)^2 + 8 slots, trimmed to the count after the first table) allocated and threw away
+    338 MB in the first step of Taylor-Green nx 512 (262,144 particles, corrected: 31
+    slots for 20 neighbours), memory that a virtual machine whose host maps guest memory
+    in lazily is slow to touch the first time. A later overflow widens the rows to the new
+    largest count and redoes the pass; a width more than ``2 margin`` above the largest
+    count is narrowed to it.
     """
 
     def __init__(self, n: int, radius: float, skin: float, kernels, kernel: int, h: float,
@@ -358,26 +411,26 @@ class VerletList:
         self.evaluations = 0
         self.valid = False
         reach_ratio = ((radius + skin) / radius) ** 2
-        self._alloc_candidates(int(stride * reach_ratio) + margin if stride > 0 else 0)
-        self._alloc_table(stride)
-        self._trimmed = False
+        self._cand = PackedRows(n, {"cand": np.int32}, margin)
+        self._cand.fit(int(stride * reach_ratio) + margin if stride > 0 else 0)
+        self.ccount = np.zeros(n, np.int64)
+        self._table = PackedRows(n, {"nbr": np.int32, "dx": dtype, "dz": dtype,
+                                     "wk": dtype, "fk": dtype}, margin)
+        self._table.fit(stride)
+        self.count = np.zeros(n, np.int64)
         self.xref = np.zeros(n)
         self.zref = np.zeros(n)
         self.lx = self.lz = 0.0
         self.px = self.pz = False
 
-    def _alloc_candidates(self, stride: int) -> None:
-        self.cand = np.zeros((self.n, stride), np.int32)
-        self.ccount = np.zeros(self.n, np.int64)
-
-    def _alloc_table(self, stride: int) -> None:
-        self.stride = stride
-        self.nbr = np.zeros((self.n, stride), np.int32)
-        self.dx = np.zeros((self.n, stride), self.dtype)
-        self.dz = np.zeros((self.n, stride), self.dtype)
-        self.wk = np.zeros((self.n, stride), self.dtype)
-        self.fk = np.zeros((self.n, stride), self.dtype)
-        self.count = np.zeros(self.n, np.int64)
+    # the arrays live in PackedRows; these names are what the loops are handed
+    cand = property(lambda self: self._cand.cand)
+    nbr = property(lambda self: self._table.nbr)
+    dx = property(lambda self: self._table.dx)
+    dz = property(lambda self: self._table.dz)
+    wk = property(lambda self: self._table.wk)
+    fk = property(lambda self: self._table.fk)
+    stride = property(lambda self: self._table.width)
 
     def invalidate(self) -> None:
         """Search again at the next update (the particles were changed from outside)."""
@@ -389,12 +442,10 @@ class VerletList:
             worst = self.k.build_candidates(
                 x, z, reach, grid.x0, grid.z0, grid.cx, grid.cz, grid.ncx, grid.ncz,
                 grid.lx, grid.lz, grid.periodic_x, grid.periodic_z, self.cand, self.ccount)
-            if worst <= self.cand.shape[1]:
+            if worst <= self._cand.width:
                 break
-            self._alloc_candidates(int(worst) + self.margin)
-        if self.cand.shape[1] > worst + 2 * self.margin:  # rows streamed: keep them tight
-            keep = int(worst) + self.margin
-            self.cand = np.ascontiguousarray(self.cand[:, :keep])
+            self._cand.fit(int(worst))
+        self._cand.tighten(int(worst))
         self.xref[:] = x
         self.zref[:] = z
         self.builds += 1
@@ -435,16 +486,10 @@ class VerletList:
                 x, z, self.radius, self.lx, self.lz, self.px, self.pz, self.kernel, self.h,
                 self.with_w, self.cand, self.ccount, self.nbr, self.dx, self.dz, self.wk,
                 self.fk, self.count)
-            if worst <= self.stride:
+            if worst <= self._table.width:
                 break
-            self._alloc_table(int(worst) + self.margin)
-        if not self._trimmed:  # a first guess too wide is trimmed once (NeighbourTable)
-            self._trimmed = True
-            keep = int(worst) + self.margin
-            if self.stride > keep:
-                self.stride = keep
-                for name in ("nbr", "dx", "dz", "wk", "fk"):
-                    setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, :keep]))
+            self._table.fit(int(worst))
+        self._table.tighten(int(worst))
         self.evaluations += 1
 
     def renumber(self, perm: np.ndarray) -> None:
@@ -454,25 +499,28 @@ class VerletList:
             return
         inverse = np.empty_like(perm)
         inverse[perm] = np.arange(perm.size)
-        cand = np.empty_like(self.cand)
-        ccount = np.empty_like(self.ccount)
-        self.k.renumber_candidates(self.cand, self.ccount, perm, inverse, cand, ccount)
-        self.cand, self.ccount = cand, ccount
+        cand = self.cand.copy()  # the rows are rewritten in place, from a copy
+        ccount = self.ccount.copy()
+        self.k.renumber_candidates(cand, ccount, perm, inverse, self.cand, self.ccount)
         self.xref = self.xref[perm]
         self.zref = self.zref[perm]
 
 
 class NeighbourTable:
-    """Reusable neighbour table that grows its stride when a particle overflows it.
+    """Reusable neighbour table, searched in full at every update (the straight build
+    that :class:`VerletList` is checked against), in the same packed rows.
 
     ``build`` is the compiled :func:`build_table` of the flavour in use (serial by
-    default); ``dtype`` the floating type of the stored dx, dz. Every pass over the
-    pairs streams whole rows of the table, so the stride is kept at the largest count
-    plus ``margin``: a first guess that proves too wide is trimmed once, after the
-    first build, and an overflow grows it to the new largest count plus ``margin``
-    (and rebuilds). A stride of 31 for at most 20 neighbours cost the multi-threaded
-    backend ~10 % of its step, the table being the largest stream of memory traffic.
+    default); ``dtype`` the floating type of the stored dx, dz. The rows are as wide as
+    the largest count (:class:`PackedRows`): an overflow widens them and rebuilds, and
+    rows more than ``2 margin`` wider than the largest count (a first guess) are
+    narrowed to it.
     """
+
+    nbr = property(lambda self: self._rows.nbr)
+    dx = property(lambda self: self._rows.dx)
+    dz = property(lambda self: self._rows.dz)
+    stride = property(lambda self: self._rows.width)
 
     def __init__(self, n: int, stride: int = 32, build=None, dtype=np.float64,
                  margin: int = 3):
@@ -480,15 +528,9 @@ class NeighbourTable:
         self.build = build_table if build is None else build
         self.dtype = dtype
         self.margin = int(margin)
-        self._trimmed = False
-        self._alloc(stride)
-
-    def _alloc(self, stride: int) -> None:
-        self.stride = stride
         # int32 indices: the table is streamed through at every pass over the pairs
-        self.nbr = np.zeros((self.n, stride), np.int32)
-        self.dx = np.zeros((self.n, stride), self.dtype)
-        self.dz = np.zeros((self.n, stride), self.dtype)
+        self._rows = PackedRows(n, {"nbr": np.int32, "dx": dtype, "dz": dtype}, margin)
+        self._rows.fit(stride)
         self.count = np.zeros(self.n, np.int64)
 
     def update(self, x, z, radius: float, grid: Grid) -> None:
@@ -500,13 +542,5 @@ class NeighbourTable:
             )
             if worst <= self.stride:
                 break
-            self._alloc(int(worst) + self.margin)
-        if not self._trimmed:
-            self._trimmed = True
-            keep = int(worst) + self.margin
-            if self.stride > keep:
-                self.stride = keep
-                self.nbr = np.ascontiguousarray(self.nbr[:, :keep])
-                self.dx = np.ascontiguousarray(self.dx[:, :keep])
-                self.dz = np.ascontiguousarray(self.dz[:, :keep])
-
+            self._rows.fit(int(worst))
+        self._rows.tighten(int(worst))
