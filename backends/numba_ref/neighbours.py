@@ -325,7 +325,8 @@ class PackedRows:
     by a few slots be viewed again without a new allocation. Measured (one process, the
     same state stepped alternately, corrected flume dp 0.02, 19.3 neighbours on average,
     at most 20): rows of 20 slots instead of the largest count plus 3 (23) made a step of
-    the reference 1.06x faster and numba_parallel's two-thread step 1.04x, bit-identical.
+    the reference 1.06-1.07x faster and numba_parallel's two-thread step 1.05-1.07x,
+    bit-identical (``docs/neighbours.md``).
 
     A new view reorders where the rows lie, so after :meth:`fit` the rows must be filled
     again; :meth:`tighten` narrows filled rows and keeps their contents."""
